@@ -1,0 +1,106 @@
+"""The feedback loop of the paper's Figure 5, assembled as a batch of state-space systems.
+
+Controller + actuator (a `Block`) drive the plant; the sensor ``Gm = 1/(τm s + 1)`` closes the
+loop: ``e = r − ym``. The closed loop of each candidate has inputs ``w = [r, road]`` and two
+outputs, the displacement ``y`` (m) and the actuator force ``u`` (N).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from tuning.controllers import Block
+from tuning.errors import ConfigError
+from tuning.plant import LinearPlant, TransferFunction
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class Batch:
+    """S continuous-time linear systems with two inputs and outputs ``y`` and ``u``.
+
+    ``dx/dt = A x + B w``, ``y = Cy x + Dy w``, ``u = Cu x + Du w``.
+    """
+
+    A: Array  # (S, n, n)
+    B: Array  # (S, n, 2)
+    Cy: Array  # (S, n)
+    Dy: Array  # (S, 2)
+    Cu: Array  # (S, n)
+    Du: Array  # (S, 2)
+
+    @property
+    def size(self) -> int:
+        """Number of systems S."""
+        return self.A.shape[0]
+
+
+@dataclass(frozen=True)
+class Loop:
+    """Plant + actuator + sensor; the controller comes as a `Block`.
+
+    Parameters
+    ----------
+    plant : LinearPlant
+    tau_v : float
+        Actuator time constant τv, s (``Gv = 1/(τv s + 1)``; the paper: 10).
+    tau_m : float
+        Sensor time constant τm, s (``Gm = 1/(τm s + 1)``; the paper: 30).
+    """
+
+    plant: LinearPlant
+    tau_v: float = 10.0
+    tau_m: float = 30.0
+
+    def __post_init__(self) -> None:
+        for key, value in (("actuator.tau", self.tau_v), ("sensor.tau", self.tau_m)):
+            if not (np.isfinite(value) and value > 0):
+                raise ConfigError(f"{key} must be a finite time constant > 0, s (got {value!r})")
+
+    def path(self) -> TransferFunction:
+        """The whole path ``Gv·Gp·Gm`` seen by the controller, exact polynomials."""
+        gp = self.plant.gp
+        den = np.polymul(np.polymul(gp.den, [self.tau_v, 1.0]), [self.tau_m, 1.0])
+        return TransferFunction(gp.num.copy(), den)
+
+    def closed(self, block: Block) -> Batch:
+        """The closed loop for every candidate of a block; states [plant, block, sensor]."""
+        p = self.plant
+        S, nk = block.size, block.A.shape[1]
+        npl = p.n_states
+        n = npl + nk + 1
+        im = n - 1
+        Cu = np.zeros((S, n))
+        Cu[:, npl:im] = block.C
+        Cu[:, im] = block.Dy
+        Du = np.zeros((S, 2))
+        Du[:, 0] = block.Dr
+        Cy = p.D * Cu
+        Cy[:, :npl] += p.C
+        Dy = p.D * Du
+        A = np.zeros((S, n, n))
+        B = np.zeros((S, n, 2))
+        A[:, :npl, :npl] = p.A
+        A[:, :npl, :] += p.B[None, :, None] * Cu[:, None, :]
+        B[:, :npl, :] = p.B[None, :, None] * Du[:, None, :]
+        B[:, :npl, 1] += p.E
+        A[:, npl:im, npl:im] = block.A
+        A[:, npl:im, im] = block.By
+        B[:, npl:im, 0] = block.Br
+        A[:, im, :] = Cy / self.tau_m
+        A[:, im, im] -= 1.0 / self.tau_m
+        B[:, im, :] = Dy / self.tau_m
+        return Batch(A, B, Cy, Dy, Cu, Du)
+
+    def open(self) -> Batch:
+        """The plant alone with inputs ``w = [force, road]`` (open-loop scenarios A–D)."""
+        p = self.plant
+        n = p.n_states
+        B = np.column_stack([p.B, p.E])[None]
+        Dy = np.array([[p.D, 0.0]])
+        Du = np.array([[1.0, 0.0]])
+        return Batch(p.A[None].copy(), B, p.C[None].copy(), Dy, np.zeros((1, n)), Du)
