@@ -152,7 +152,7 @@ def _run_batch(batch: Batch, scenario: Scenario, trajectories: bool) -> tuple[Ar
         out = np.empty((kern.N_OUT, good.size))
         ys = np.empty((good.size, K1)) if trajectories else np.empty((0, 0))
         us = np.empty((good.size, K1)) if trajectories else np.empty((0, 0))
-        kern.step_batch(
+        kern.kernel(phi.shape[1], kern.block_size(good.size))(
             np.ascontiguousarray(phi.transpose(1, 2, 0)),
             np.ascontiguousarray(gam.transpose(1, 2, 0)),
             np.ascontiguousarray(sub.Cy.T),

@@ -1,0 +1,204 @@
+"""Reports of simulated controllers: text tables like the paper's Tables 4–5, JSON, PNG figures."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from tuning.controllers import Gains
+from tuning.scenario import Scenario
+from tuning.simulate import Response
+
+#: JSON/report keys of a closed-loop controller, in order (see the README)
+JSON_KEYS = (
+    "overshoot",
+    "peak_time",
+    "rise_time",
+    "rise_time_first",
+    "settling_time",
+    "steady_state_error",
+    "ise",
+    "iae",
+    "itse",
+    "itae",
+    "max_force",
+)
+
+
+def _num(x: float) -> float | None:
+    """A JSON-safe number: None for inf/NaN (never settles, undefined, unstable)."""
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def metrics(resp: Response, i: int = 0) -> dict[str, float | None]:
+    """The criteria of candidate ``i`` as a JSON-safe dict (None where inf or undefined)."""
+    out: dict[str, float | None] = {k: _num(resp[k][i]) for k in JSON_KEYS}
+    out["stable"] = bool(resp.stable[i])  # type: ignore[assignment]
+    return out
+
+
+def open_loop_metrics(resp: Response) -> dict[str, float | None]:
+    """Open-loop summary: peak and final displacement, its time, the static value."""
+    return {
+        "peak": _num(resp["peak"][0]),
+        "peak_time": _num(resp["peak_time"][0]),
+        "final_value": _num(resp["final_value"][0]),
+        "steady_state": _num(resp["steady_state"][0]),
+    }
+
+
+def gains_json(gains: Gains | None) -> dict[str, Any]:
+    """Gains for JSON, or ``{}`` for a controller without PID gains (IMC)."""
+    return {} if gains is None else gains.to_dict()
+
+
+def _fmt(x: float | None, spec: str) -> str:
+    if x is None or not math.isfinite(x):
+        return "—"
+    return format(x, spec)
+
+
+def _table(header: list[str], rows: list[list[str]]) -> str:
+    widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(header)]
+    line = "  ".join(h.ljust(w) if i == 0 else h.rjust(w) for i, (h, w) in enumerate(zip(header, widths, strict=True)))
+    out = [line, "  ".join("-" * w for w in widths)]
+    for r in rows:
+        out.append(
+            "  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(r, widths, strict=True)))
+        )
+    return "\n".join(out)
+
+
+def closed_loop_tables(scenario: Scenario, results: dict[str, tuple[Gains | None, Response]]) -> str:
+    """Two text tables: gains and step metrics (like Tables 3–4), then the integral criteria
+    and the peak actuator force (like Table 5)."""
+    rows1, rows2 = [], []
+    for name, (gains, resp) in results.items():
+        m = metrics(resp)
+        g = gains
+        rows1.append(
+            [
+                name,
+                f"{g.kc:,.0f}" if g else "IMC",
+                _fmt(g.ti, ".4g") if g and g.ti else "-",
+                _fmt(g.td, ".4g") if g and g.td else "-",
+                _fmt(m["overshoot"], ".1f"),
+                _fmt(m["peak_time"], ".2f"),
+                _fmt(m["rise_time"], ".2f"),
+                _fmt(m["rise_time_first"], ".2f"),
+                _fmt(m["settling_time"], ".2f"),
+                _fmt(m["steady_state_error"], ".5f"),
+            ]
+        )
+        rows2.append(
+            [
+                name,
+                _fmt(m["ise"], ".5g"),
+                _fmt(m["iae"], ".5g"),
+                _fmt(m["itse"], ".5g"),
+                _fmt(m["itae"], ".5g"),
+                _fmt(m["max_force"], ",.0f"),
+                "yes" if m["stable"] else "NO",
+            ]
+        )
+    head = f"scenario {scenario.name}: {scenario.description}".rstrip(": ")
+    t1 = _table(
+        ["controller", "Kc", "τI s", "τD s", "overshoot %", "peak s", "rise 10-90 s",
+         "rise to r s", "settling ±5% s", "ss error m"],
+        rows1,
+    )
+    t2 = _table(
+        ["controller", "ISE m²s", "IAE m·s", "ITSE m²s²", "ITAE m·s²", "max |u| N", "stable"],
+        rows2,
+    )
+    return f"{head}\n\n{t1}\n\n{t2}\n"
+
+
+def open_loop_table(scenario: Scenario, resp: Response) -> str:
+    """A one-row table for an open-loop scenario."""
+    m = open_loop_metrics(resp)
+    head = f"scenario {scenario.name} (open loop): {scenario.description}"
+    t = _table(
+        ["output", "peak m", "peak time s", "y(T) m", "static value m"],
+        [
+            [
+                "y = Zs - Zus",
+                _fmt(m["peak"], ".4f"),
+                _fmt(m["peak_time"], ".2f"),
+                _fmt(m["final_value"], ".4f"),
+                _fmt(m["steady_state"], ".4f"),
+            ]
+        ],
+    )
+    return f"{head}\n\n{t}\n"
+
+
+def plot_closed_loop(
+    directory: Path,
+    scenario: Scenario,
+    groups: list[list[str]],
+    results: dict[str, tuple[Gains | None, Response]],
+) -> list[Path]:
+    """PNG figures like the paper's Figures 8–13: (a) displacement, (b) actuator force.
+
+    One figure per group of controllers; a group whose controllers were not simulated is
+    skipped. Returns the files written.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    directory.mkdir(parents=True, exist_ok=True)
+    groups = [[n for n in g if n in results] for g in groups] or [list(results)]
+    groups = [g for g in groups if g]
+    written = []
+    for gi, group in enumerate(groups, 1):
+        fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
+        t = next(iter(results.values()))[1].t
+        for name in group:
+            resp = results[name][1]
+            ax1.plot(t, resp.y[0], label=name, lw=1.2)
+            ax2.plot(t, resp.u[0], label=name, lw=1.2)
+        ax1.plot(t, resp.r, "k--", lw=0.8, label="set-point")
+        if np.any(resp.road):
+            ax1.plot(t, resp.road, color="0.6", lw=0.8, label="road Zo")
+        ax1.set_ylabel("Zs − Zus, m")
+        ax1.set_title(f"(a) displacement, scenario {scenario.name}")
+        ax1.legend(loc="best", fontsize=8)
+        ax2.set_ylabel("actuator force, N")
+        ax2.set_xlabel("t, s")
+        ax2.set_title("(b) actuator force")
+        fig.tight_layout()
+        path = directory / f"scenario-{scenario.name}-group{gi}.png"
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        written.append(path)
+    return written
+
+
+def plot_open_loop(directory: Path, scenario: Scenario, resp: Response) -> list[Path]:
+    """A PNG like the paper's Figure 4: the displacement of the passive suspension."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    directory.mkdir(parents=True, exist_ok=True)
+    fig, ax = plt.subplots(figsize=(8, 4))
+    ax.plot(resp.t, resp.y[0], label="Zs − Zus")
+    if np.any(resp.road):
+        ax.plot(resp.t, resp.road, color="0.6", lw=0.8, label="road Zo")
+    ax.set_xlabel("t, s")
+    ax.set_ylabel("m")
+    ax.set_title(f"scenario {scenario.name} (open loop): {scenario.description}", fontsize=9)
+    ax.legend()
+    fig.tight_layout()
+    path = directory / f"scenario-{scenario.name}.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return [path]
