@@ -73,7 +73,9 @@ def test_generic_ss_plant_tf_has_no_spurious_terms():
     A, B, E, C, _ = QuarterCar().state_space()
     p = plant_from_ss(A.tolist(), B.tolist(), C.tolist(), 0.0, E.tolist())
     assert p.gp.relative_degree == 2
-    np.testing.assert_allclose(p.gp.num / p.gp.den[0], np.array([283.0, 0, 124660]) / 9720, rtol=1e-9)
+    np.testing.assert_allclose(
+        p.gp.num / p.gp.den[0], np.array([283.0, 0, 124660]) / 9720, rtol=1e-9
+    )
 
 
 def test_improper_tf_plant_is_rejected():

@@ -3,9 +3,9 @@
 import control as ct
 import numpy as np
 import pytest
+from conftest import rel_err
 from scipy import linalg, signal
 
-from conftest import rel_err
 from tuning.controllers import IMC, PID
 from tuning.loop import Loop
 from tuning.plant import QuarterCar
@@ -94,7 +94,7 @@ def test_road_response_matches_scipy_zoh():
 
 
 def _closed_loop(K, controller=None):
-    (_, batch), = batches(LOOP, controller or PID(), np.atleast_2d(K))
+    ((_, batch),) = batches(LOOP, controller or PID(), np.atleast_2d(K))
     return batch
 
 
@@ -120,7 +120,9 @@ def test_ise_itse_match_lyapunov(name):
 def test_imc_closed_loop_is_the_closed_form():
     # with the exact model Gv Gp Gm, Y/R = (tau_m s + 1) / (lambda s + 1)^r, r = 4
     t = SC1.time()
-    ref = ct.forced_response(ct.tf([30.0, 1.0], np.poly([-0.2] * 4) * 625.0), t, 0.05 + 0 * t).outputs
+    ref = ct.forced_response(
+        ct.tf([30.0, 1.0], np.poly([-0.2] * 4) * 625.0), t, 0.05 + 0 * t
+    ).outputs
     ours = simulate(LOOP, SC1, IMC(5.0), trajectories=True).y[0]
     assert rel_err(ours, ref) < 1e-6
 
@@ -164,7 +166,9 @@ def test_batch_equals_one_by_one_and_parallel():
     # the same candidate gives the same numbers alone, in a mixed-structure batch, and with
     # 2 worker processes (bit-for-bit: the same kernel on the same data)
     rng = np.random.default_rng(1)
-    K = np.column_stack([10 ** rng.uniform(3, 5, 600), rng.uniform(5, 80, 600), rng.uniform(0, 8, 600)])
+    K = np.column_stack(
+        [10 ** rng.uniform(3, 5, 600), rng.uniform(5, 80, 600), rng.uniform(0, 8, 600)]
+    )
     K[::7, 1] = np.inf
     K[::5, 2] = 0.0
     sc = Scenario("1", 30.0, 0.01, setpoint=constant(0.05))

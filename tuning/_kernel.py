@@ -24,14 +24,19 @@ N_OUT = 12
 
 
 def block_size(S: int) -> int:
-    """Lanes per block for a batch of S candidates: 32, or fewer for a small batch."""
-    return 32 if S > 16 else (8 if S > 4 else 4)
+    """Lanes per block for a batch of S candidates: 32, fewer for a small batch."""
+    if S > 16:
+        return 32
+    if S > 4:
+        return 8
+    return 4 if S > 1 else 1
 
 
 @cache
 def kernel(n: int, block: int = BLOCK) -> Callable[..., None]:
-    """The kernel for loops of ``n`` states, ``block`` candidates per block (compiled on first
-    use, once per process).
+    """The kernel for loops of ``n`` states, ``block`` candidates per block.
+
+    Compiled on first use, once per process.
 
     The kernel's signature is ``(phi, gam, cy, dy, cu, du, w, r, dt, norm, band, out,
     y_traj, u_traj)``:

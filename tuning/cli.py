@@ -18,7 +18,10 @@ class _Parser(argparse.ArgumentParser):
 
     def error(self, message: str) -> None:  # type: ignore[override]
         """Report a bad flag in one line."""
-        self.exit(EXIT_BAD_INPUT, f"tuning: error: {message} (see tuning {self.prog.split()[-1]} --help)\n")
+        self.exit(
+            EXIT_BAD_INPUT,
+            f"tuning: error: {message} (see tuning {self.prog.split()[-1]} --help)\n",
+        )
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -28,10 +31,20 @@ def _parser() -> argparse.ArgumentParser:
     s = sub.add_parser("simulate", help="simulate the controllers of a config on a scenario")
     s.add_argument("config", help="TOML config, e.g. configs/paper.toml")
     s.add_argument("--scenario", default=None, help="scenario name (default: '1', else the first)")
-    s.add_argument("--controller", action="append", default=None, metavar="NAME",
-                   help="controller to simulate (repeatable; default: all)")
-    s.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a config value, e.g. --set plant.ms=2500")
+    s.add_argument(
+        "--controller",
+        action="append",
+        default=None,
+        metavar="NAME",
+        help="controller to simulate (repeatable; default: all)",
+    )
+    s.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a config value, e.g. --set plant.ms=2500",
+    )
     s.add_argument("--json", action="store_true", help="print one JSON document")
     s.add_argument("--plot", metavar="DIR", type=Path, help="write PNG figures into DIR")
     s.add_argument("--debug", action="store_true", help="show tracebacks")
@@ -44,7 +57,9 @@ def _simulate(args: argparse.Namespace) -> int:
 
     cfg = load(args.config, args.set)
     if not cfg.scenarios:
-        raise ConfigError(f"{cfg.source} defines no scenario; add e.g. [scenarios.1] setpoint = 0.05")
+        raise ConfigError(
+            f"{cfg.source} defines no scenario; add e.g. [scenarios.1] setpoint = 0.05"
+        )
     name = args.scenario or ("1" if "1" in cfg.scenarios else next(iter(cfg.scenarios)))
     scenario = cfg.scenario(name)
     traj = args.plot is not None
@@ -53,7 +68,11 @@ def _simulate(args: argparse.Namespace) -> int:
 
         resp = simulate(cfg.loop, scenario, trajectories=traj)
         if args.json:
-            print(json.dumps({"scenario": name, "open_loop": report.open_loop_metrics(resp)}, indent=2))
+            print(
+                json.dumps(
+                    {"scenario": name, "open_loop": report.open_loop_metrics(resp)}, indent=2
+                )
+            )
         else:
             print(report.open_loop_table(scenario, resp))
         if traj:

@@ -20,10 +20,19 @@ from tuning.errors import ConfigError
 from tuning.loop import Loop
 from tuning.plant import LinearPlant, QuarterCar, plant_from_ss, plant_from_tf
 from tuning.scenario import Scenario
-from tuning.simulate import Response, simulate
 from tuning.signals import PiecewiseConstant, constant, random_bumps, table
+from tuning.simulate import Response, simulate
 
-TOP_KEYS = ("title", "plant", "actuator", "sensor", "simulation", "controllers", "scenarios", "plots")
+TOP_KEYS = (
+    "title",
+    "plant",
+    "actuator",
+    "sensor",
+    "simulation",
+    "controllers",
+    "scenarios",
+    "plots",
+)
 PLANT_KEYS = {
     "quarter-car": ("kind", "ms", "mus", "cs", "ks", "kus"),
     "tf": ("kind", "num", "den"),
@@ -127,7 +136,9 @@ def _number(
     return value
 
 
-def _string(tbl: dict[str, Any], key: str, where: str, choices: tuple[str, ...], default: str) -> str:
+def _string(
+    tbl: dict[str, Any], key: str, where: str, choices: tuple[str, ...], default: str
+) -> str:
     value = tbl.get(key, default)
     if not isinstance(value, str) or value not in choices:
         raise ConfigError(
@@ -151,7 +162,8 @@ def _plant(data: dict[str, Any]) -> LinearPlant:
     if kind == "quarter-car":
         defaults = QuarterCar()
         values = {
-            k: _number(tbl, k, "plant", getattr(defaults, k)) for k in ("ms", "mus", "cs", "ks", "kus")
+            k: _number(tbl, k, "plant", getattr(defaults, k))
+            for k in ("ms", "mus", "cs", "ks", "kus")
         }
         return QuarterCar(**values).linear_plant()
     if kind == "tf":
@@ -220,7 +232,9 @@ def _scenarios(data: dict[str, Any]) -> dict[str, Scenario]:
                 f"{where}: give setpoint (closed loop) or force (open loop), not both"
             )
         if "setpoint" not in tbl and "force" not in tbl:
-            raise ConfigError(f"{where} needs setpoint = ... (closed loop) or force = ... (open loop)")
+            raise ConfigError(
+                f"{where} needs setpoint = ... (closed loop) or force = ... (open loop)"
+            )
         kwargs: dict[str, Any] = {}
         if "setpoint" in tbl:
             kwargs["setpoint"] = _signal(tbl["setpoint"], f"{where}.setpoint", horizon)
@@ -295,7 +309,9 @@ def build(data: dict[str, Any], source: str = "<memory>") -> Config:
     for g in groups:
         for n in g:
             if n not in controllers:
-                raise ConfigError(f"plots.groups names unknown controller {n!r}{_hint(n, controllers)}")
+                raise ConfigError(
+                    f"plots.groups names unknown controller {n!r}{_hint(n, controllers)}"
+                )
     return Config(data, loop, controllers, scenarios, groups, source)
 
 
@@ -319,7 +335,7 @@ def parse_override(text: str) -> tuple[list[str], Any]:
     path: list[str] = []
     node: Any = tomllib.loads(f"{key} = 0")  # the key alone tells how deep the path goes
     while isinstance(node, dict):
-        (k, node), = node.items()
+        ((k, node),) = node.items()
         path.append(k)
     value: Any = parsed
     for k in path:

@@ -46,7 +46,9 @@ class Gains:
         if self.ti is not None and not (self.ti > 0):
             raise ConfigError(f"ti must be > 0, s, or left out for no integral (got {self.ti!r})")
         if self.td is not None and not (np.isfinite(self.td) and self.td >= 0):
-            raise ConfigError(f"td must be >= 0, s, or left out for no derivative (got {self.td!r})")
+            raise ConfigError(
+                f"td must be >= 0, s, or left out for no derivative (got {self.td!r})"
+            )
 
     def as_row(self) -> Array:
         """``[kc, ti, td]`` with ti = inf and td = 0 where the action is absent."""
@@ -244,7 +246,9 @@ class IMC:
             gain /= tau_v
         return zeros, poles, float(gain)
 
-    def transfer_function(self, gp: TransferFunction, tau_v: float, tau_m: float) -> TransferFunction:
+    def transfer_function(
+        self, gp: TransferFunction, tau_v: float, tau_m: float
+    ) -> TransferFunction:
         """``Gc`` itself (without the actuator), as polynomials, for reports and tests."""
         z, p, k = self.zpk(gp, tau_v, tau_m)
         num = np.real(np.poly(z)) * k

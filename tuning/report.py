@@ -64,18 +64,28 @@ def _fmt(x: float | None, spec: str) -> str:
 
 def _table(header: list[str], rows: list[list[str]]) -> str:
     widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(header)]
-    line = "  ".join(h.ljust(w) if i == 0 else h.rjust(w) for i, (h, w) in enumerate(zip(header, widths, strict=True)))
+    line = "  ".join(
+        h.ljust(w) if i == 0 else h.rjust(w)
+        for i, (h, w) in enumerate(zip(header, widths, strict=True))
+    )
     out = [line, "  ".join("-" * w for w in widths)]
     for r in rows:
         out.append(
-            "  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(r, widths, strict=True)))
+            "  ".join(
+                c.ljust(w) if i == 0 else c.rjust(w)
+                for i, (c, w) in enumerate(zip(r, widths, strict=True))
+            )
         )
     return "\n".join(out)
 
 
-def closed_loop_tables(scenario: Scenario, results: dict[str, tuple[Gains | None, Response]]) -> str:
-    """Two text tables: gains and step metrics (like Tables 3–4), then the integral criteria
-    and the peak actuator force (like Table 5)."""
+def closed_loop_tables(
+    scenario: Scenario, results: dict[str, tuple[Gains | None, Response]]
+) -> str:
+    """Two text tables: gains and step metrics (Tables 3–4), then integrals (Table 5).
+
+    The second table also holds the peak actuator force and whether the loop is stable.
+    """
     rows1, rows2 = [], []
     for name, (gains, resp) in results.items():
         m = metrics(resp)
@@ -107,8 +117,18 @@ def closed_loop_tables(scenario: Scenario, results: dict[str, tuple[Gains | None
         )
     head = f"scenario {scenario.name}: {scenario.description}".rstrip(": ")
     t1 = _table(
-        ["controller", "Kc", "τI s", "τD s", "overshoot %", "peak s", "rise 10-90 s",
-         "rise to r s", "settling ±5% s", "ss error m"],
+        [
+            "controller",
+            "Kc",
+            "τI s",
+            "τD s",
+            "overshoot %",
+            "peak s",
+            "rise 10-90 s",
+            "rise to r s",
+            "settling ±5% s",
+            "ss error m",
+        ],
         rows1,
     )
     t2 = _table(

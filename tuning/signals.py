@@ -103,7 +103,9 @@ def random_bumps(
     lo, hi = (float(a) for a in amplitude)
     dmin, dmax = (float(d) for d in duration)
     if not lo <= hi:
-        raise ConfigError(f"{key}.amplitude must be [low, high] with low <= high (got [{lo}, {hi}])")
+        raise ConfigError(
+            f"{key}.amplitude must be [low, high] with low <= high (got [{lo}, {hi}])"
+        )
     if not 0 < dmin <= dmax:
         raise ConfigError(
             f"{key}.duration must be [min, max] with 0 < min <= max, s (got [{dmin}, {dmax}])"

@@ -295,8 +295,7 @@ def simulate(
         K = np.atleast_2d(np.asarray(K, dtype=float))
         parts = np.array_split(np.arange(S), n_chunks)
         res = Parallel(n_jobs=n_chunks)(
-            delayed(_simulate_serial)(loop, scenario, controller, K[p], trajectories)
-            for p in parts
+            delayed(_simulate_serial)(loop, scenario, controller, K[p], trajectories) for p in parts
         )
         raw = np.concatenate([r_[0] for r_ in res], axis=1)
         stable = np.concatenate([r_[1] for r_ in res])

@@ -1,0 +1,121 @@
+"""The ``tuning simulate`` command: output, JSON schema, overrides and one-line errors."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+from conftest import PAPER
+
+from tuning.cli import main
+
+
+def run(*args):
+    p = subprocess.run(
+        [sys.executable, "-m", "tuning.cli", *args], capture_output=True, text=True, timeout=300
+    )
+    return p.returncode, p.stdout, p.stderr
+
+
+def test_json_document(capsys):
+    assert main(["simulate", str(PAPER), "--scenario", "1", "--controller", "P", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["scenario"] == "1"
+    p = doc["controllers"]["P"]
+    assert p["gains"] == {"kc": 98500.0, "ti": None, "td": None}
+    assert p["settling_time"] is None  # never enters the +-5 % band (Table 4: "--")
+    for key in (
+        "overshoot",
+        "peak_time",
+        "rise_time",
+        "steady_state_error",
+        "ise",
+        "iae",
+        "itse",
+        "itae",
+        "max_force",
+    ):
+        assert isinstance(p[key], float), key
+    # closed form: e_ss = r / (1 + Kc/Ks)
+    assert p["steady_state_error"] == pytest.approx(0.05 / (1 + 98500 / 14671), rel=1e-9)
+
+
+def test_set_override_changes_the_plant(capsys):
+    main(["simulate", str(PAPER), "--controller", "P", "--json", "--set", "plant.ks=20000"])
+    p = json.loads(capsys.readouterr().out)["controllers"]["P"]
+    assert p["steady_state_error"] == pytest.approx(0.05 / (1 + 98500 / 20000), rel=1e-9)
+
+
+def test_quoted_controller_override(capsys):
+    main(
+        [
+            "simulate",
+            str(PAPER),
+            "--controller",
+            "PI(ZN)",
+            "--json",
+            "--set",
+            'controllers."PI(ZN)".kc=1e5',
+        ]
+    )
+    assert json.loads(capsys.readouterr().out)["controllers"]["PI(ZN)"]["gains"]["kc"] == 1e5
+
+
+def test_open_loop_scenario(capsys):
+    assert main(["simulate", str(PAPER), "--scenario", "A", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["open_loop"]["steady_state"] == pytest.approx(3500 / 14671, rel=1e-12)
+
+
+def test_table_output(capsys):
+    main(["simulate", str(PAPER), "--controller", "P", "--controller", "IMC"])
+    out = capsys.readouterr().out
+    assert "overshoot %" in out and "ISE" in out and "—" in out
+
+
+@pytest.mark.slow
+def test_plots_are_written(tmp_path):
+    code, _, err = run("simulate", str(PAPER), "--plot", str(tmp_path))
+    assert code == 0, err
+    files = sorted(f.name for f in tmp_path.glob("*.png"))
+    assert files == ["scenario-1-group1.png", "scenario-1-group2.png", "scenario-1-group3.png"]
+    code, _, err = run("simulate", str(PAPER), "--scenario", "C", "--plot", str(tmp_path))
+    assert code == 0 and (tmp_path / "scenario-C.png").stat().st_size > 10_000
+
+
+BAD = [
+    (["--set", "plant.ms=-243"], "plant.ms must be a finite number > 0"),
+    (["--set", "plant.mss=243"], "did you mean 'ms'"),
+    (["--set", "actuator.tau=0"], "actuator.tau must be > 0"),
+    (["--set", "sensor.tau=-30"], "sensor.tau must be > 0"),
+    (["--set", "simulation.dt=0"], "dt must be > 0"),
+    (["--set", "simulation.dt=400"], "horizon must be larger than dt"),
+    (["--set", "plant.ks='stiff'"], "plant.ks must be a number"),
+    (["--scenario", "3"], "unknown scenario '3'"),
+    (["--controller", "PID(Z-N)"], "did you mean 'PID(ZN)'"),
+    (["--set", "nonsense"], "--set needs KEY=VALUE"),
+    (["--frobnicate"], "unrecognized arguments"),
+]
+
+
+@pytest.mark.parametrize("extra,message", BAD)
+def test_bad_input_is_one_line_exit_2(extra, message):
+    code, out, err = run("simulate", str(PAPER), *extra)
+    assert code == 2
+    assert message in err
+    assert len(err.strip().splitlines()) == 1, err
+    assert "Traceback" not in err
+
+
+def test_missing_and_malformed_config(tmp_path):
+    code, _, err = run("simulate", str(tmp_path / "nope.toml"))
+    assert code == 2 and "not found" in err
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[plant\nms = 1\n")
+    code, _, err = run("simulate", str(bad))
+    assert code == 2 and "not valid TOML" in err and len(err.strip().splitlines()) == 1
+
+
+def test_debug_shows_the_traceback():
+    code, _, err = run("--debug", "simulate", str(PAPER), "--set", "plant.ms=-1")
+    assert code != 0 and "Traceback" in err
