@@ -89,13 +89,14 @@ def numpy_rate(S: int = 256) -> float:
 
 def peak_memory_mb(S: int) -> float:
     """Peak RSS (MB) of a fresh process that scores S candidates on the fast path."""
+    here = str(Path(__file__).parent)
     code = (
-        "import resource, sys; sys.path.insert(0, %r);"
+        f"import resource, sys; sys.path.insert(0, {here!r});"
         "from simulate_throughput import candidates, LOOP, SC1;"
         "from tuning.simulate import simulate; from tuning.controllers import PID;"
-        "simulate(LOOP, SC1, PID(), candidates(%d));"
+        f"simulate(LOOP, SC1, PID(), candidates({S}));"
         "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)"
-    ) % (str(Path(__file__).parent), S)
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     return int(out.stdout.strip().splitlines()[-1]) / 1024.0
 
