@@ -115,7 +115,7 @@ def main() -> None:
     rates: dict[str, dict[str, float]] = {"1": {}, "2": {}}
     for S in sizes:
         K = candidates(S)
-        reps = 1 if S >= 10_000 else (20 if S == 1 else 3)
+        reps = {1: 30, 64: 10, 1024: 5}.get(S, 3)
         for jobs in (1, 2):
             rates[str(jobs)][str(S)] = best_rate(
                 lambda K=K, jobs=jobs: simulate(LOOP, SC1, PID(), K, n_jobs=jobs), S, reps

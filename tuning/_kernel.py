@@ -22,6 +22,11 @@ BLOCK = 32
 ISE, IAE, ITSE, ITAE, ZMAX, TPEAK, T10, T90, T100, TSETTLE, UMAX, YFINAL = range(12)
 N_OUT = 12
 
+# rows of a kernel's per-lane accumulators
+A_ISE, A_IAE, A_ITSE, A_ITAE, A_ZMAX, A_KPEAK, A_UMAX, A_KOUT, A_DEVOUT, A_DEVIN = range(10)
+A_HIT, A_K, A_ZA, A_ZB = 10, 13, 16, 19  # three rows each, for the 10 %, 90 % and 100 % levels
+_N_ACC = 22
+
 
 def block_size(S: int) -> int:
     """Lanes per block for a batch of S candidates: 32, fewer for a small batch."""
@@ -84,7 +89,10 @@ def kernel(n: int, block: int = BLOCK) -> Callable[..., None]:
         uk = np.zeros(B)
         yprev = np.zeros(B)
         zprev = np.zeros(B)
-        acc = np.zeros((N_OUT, B))
+        # per-lane accumulators; crossings are recorded branch-free and interpolated at the end
+        acc = np.zeros((_N_ACC, B))
+        inv = 1.0 / norm
+        thresholds = (0.1, 0.9, 1.0)
         for b0 in range(0, S, B):
             nb = min(B, S - b0)
             # copy the block (zero-padded) so that every inner loop has B iterations
@@ -107,22 +115,12 @@ def kernel(n: int, block: int = BLOCK) -> Callable[..., None]:
                     dyb[j, s] = dy[j, c]
                     dub[j, s] = du[j, c]
             x[:] = 0.0
-            for s in range(B):
-                acc[ISE, s] = 0.0
-                acc[IAE, s] = 0.0
-                acc[ITSE, s] = 0.0
-                acc[ITAE, s] = 0.0
-                acc[ZMAX, s] = -inf
-                acc[TPEAK, s] = 0.0
-                acc[T10, s] = inf
-                acc[T90, s] = inf
-                acc[T100, s] = inf
-                acc[TSETTLE, s] = inf
-                acc[UMAX, s] = 0.0
+            acc[:] = 0.0
             for k in range(K1):
                 w0 = w[k, 0]
                 w1 = w[k, 1]
                 tk = k * dt
+                fk = float(k)
                 for s in range(B):
                     ya = dyb[0, s] * w0 + dyb[1, s] * w1
                     ua = dub[0, s] * w0 + dub[1, s] * w1
@@ -137,13 +135,16 @@ def kernel(n: int, block: int = BLOCK) -> Callable[..., None]:
                         u_traj[b0 + s, k] = uk[s]
                 if k == 0:
                     for s in range(B):
-                        z = yk[s] / norm
-                        acc[UMAX, s] = abs(uk[s])
-                        acc[ZMAX, s] = z
-                        acc[T10, s] = 0.0 if z >= 0.1 else inf
-                        acc[T90, s] = 0.0 if z >= 0.9 else inf
-                        acc[T100, s] = 0.0 if z >= 1.0 else inf
-                        acc[TSETTLE, s] = 0.0 if abs(z - 1.0) <= band else inf
+                        z = yk[s] * inv
+                        acc[A_UMAX, s] = abs(uk[s])
+                        acc[A_ZMAX, s] = z
+                        for q in range(3):
+                            hit = z >= thresholds[q]
+                            acc[A_HIT + q, s] = 1.0 if hit else 0.0
+                            acc[A_K + q, s] = 0.0
+                        dev = abs(z - 1.0)
+                        acc[A_KOUT, s] = 0.0 if dev > band else -1.0
+                        acc[A_DEVOUT, s] = dev
                         yprev[s] = yk[s]
                         zprev[s] = z
                 else:
@@ -151,37 +152,34 @@ def kernel(n: int, block: int = BLOCK) -> Callable[..., None]:
                     t0 = tk - dt
                     for s in range(B):
                         y = yk[s]
-                        z = y / norm
+                        z = y * inv
                         ea = rl - yprev[s]
                         eb = rl - y
                         ea2 = ea * ea
                         eb2 = eb * eb
                         aa = abs(ea)
                         ab = abs(eb)
-                        acc[ISE, s] += half * (ea2 + eb2)
-                        acc[IAE, s] += half * (aa + ab)
-                        acc[ITSE, s] += half * (t0 * ea2 + tk * eb2)
-                        acc[ITAE, s] += half * (t0 * aa + tk * ab)
-                        au = abs(uk[s])
-                        if au > acc[UMAX, s]:
-                            acc[UMAX, s] = au
-                        if z > acc[ZMAX, s]:
-                            acc[ZMAX, s] = z
-                            acc[TPEAK, s] = tk
+                        acc[A_ISE, s] += half * (ea2 + eb2)
+                        acc[A_IAE, s] += half * (aa + ab)
+                        acc[A_ITSE, s] += half * (t0 * ea2 + tk * eb2)
+                        acc[A_ITAE, s] += half * (t0 * aa + tk * ab)
+                        acc[A_UMAX, s] = max(acc[A_UMAX, s], abs(uk[s]))
+                        better = z > acc[A_ZMAX, s]
+                        acc[A_ZMAX, s] = z if better else acc[A_ZMAX, s]
+                        acc[A_KPEAK, s] = fk if better else acc[A_KPEAK, s]
                         zp = zprev[s]
-                        dz = z - zp
-                        if acc[T10, s] == inf and z >= 0.1:
-                            acc[T10, s] = t0 + dt * (0.1 - zp) / dz
-                        if acc[T90, s] == inf and z >= 0.9:
-                            acc[T90, s] = t0 + dt * (0.9 - zp) / dz
-                        if acc[T100, s] == inf and z >= 1.0:
-                            acc[T100, s] = t0 + dt * (1.0 - zp) / dz
+                        for q in range(3):
+                            hit = (acc[A_HIT + q, s] == 0.0) and (z >= thresholds[q])
+                            acc[A_HIT + q, s] = 1.0 if hit else acc[A_HIT + q, s]
+                            acc[A_K + q, s] = fk if hit else acc[A_K + q, s]
+                            acc[A_ZA + q, s] = zp if hit else acc[A_ZA + q, s]
+                            acc[A_ZB + q, s] = z if hit else acc[A_ZB + q, s]
                         dev = abs(z - 1.0)
-                        devp = abs(zp - 1.0)
-                        if dev > band:
-                            acc[TSETTLE, s] = inf
-                        elif devp > band:
-                            acc[TSETTLE, s] = t0 + dt * (devp - band) / (devp - dev)
+                        out_ = dev > band
+                        entering = (not out_) and (abs(zp - 1.0) > band)
+                        acc[A_KOUT, s] = fk if out_ else acc[A_KOUT, s]
+                        acc[A_DEVOUT, s] = dev if out_ else acc[A_DEVOUT, s]
+                        acc[A_DEVIN, s] = dev if entering else acc[A_DEVIN, s]
                         yprev[s] = y
                         zprev[s] = z
                 if k == K1 - 1:
@@ -195,9 +193,35 @@ def kernel(n: int, block: int = BLOCK) -> Callable[..., None]:
                 for i in range(n):
                     for s in range(B):
                         x[i, s] = xn[i, s]
+            last = float(K1 - 1)
             for s in range(nb):
-                for q in range(N_OUT):
-                    out[q, b0 + s] = acc[q, s]
-                out[YFINAL, b0 + s] = yprev[s]
+                c = b0 + s
+                out[ISE, c] = acc[A_ISE, s]
+                out[IAE, c] = acc[A_IAE, s]
+                out[ITSE, c] = acc[A_ITSE, s]
+                out[ITAE, c] = acc[A_ITAE, s]
+                out[ZMAX, c] = acc[A_ZMAX, s]
+                out[TPEAK, c] = acc[A_KPEAK, s] * dt
+                out[UMAX, c] = acc[A_UMAX, s]
+                out[YFINAL, c] = yprev[s]
+                for q in range(3):
+                    kq = acc[A_K + q, s]
+                    if acc[A_HIT + q, s] == 0.0:
+                        tq = inf
+                    elif kq == 0.0:
+                        tq = 0.0
+                    else:
+                        za = acc[A_ZA + q, s]
+                        zb = acc[A_ZB + q, s]
+                        tq = (kq - 1.0 + (thresholds[q] - za) / (zb - za)) * dt
+                    out[T10 + q, c] = tq
+                kout = acc[A_KOUT, s]
+                if kout < 0.0:
+                    out[TSETTLE, c] = 0.0
+                elif kout == last:
+                    out[TSETTLE, c] = inf
+                else:
+                    do = acc[A_DEVOUT, s]
+                    out[TSETTLE, c] = (kout + (do - band) / (do - acc[A_DEVIN, s])) * dt
 
     return step_batch
