@@ -16,7 +16,7 @@ from functools import cache
 import numpy as np
 from numba import njit
 
-BLOCK = 32
+BLOCK = 16
 
 # rows of the criteria array a kernel fills
 ISE, IAE, ITSE, ITAE, ZMAX, TPEAK, T10, T90, T100, TSETTLE, UMAX, YFINAL = range(12)
@@ -29,12 +29,14 @@ _N_ACC = 22
 
 
 def block_size(S: int) -> int:
-    """Lanes per block for a batch of S candidates: 32, fewer for a small batch."""
-    if S > 16:
-        return 32
-    if S > 4:
-        return 8
-    return 4 if S > 1 else 1
+    """Lanes per block for a batch of S candidates: 1, 4 or 16.
+
+    Measured on scenario 1 (kernel alone, one core): 1 lane ~1,100 candidates/s; 4 lanes
+    ~1,300 at S = 4; 16 lanes ~3,700 at S >= 16, as fast as 32 and faster than 8.
+    """
+    if S == 1:
+        return 1
+    return 4 if S <= 4 else 16
 
 
 @cache

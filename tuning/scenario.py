@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import NDArray
@@ -67,17 +68,23 @@ class Scenario:
         return int(round(self.horizon / self.dt))
 
     def time(self) -> Array:
-        """Sample instants ``t_k``, s."""
-        return np.arange(self.n_steps + 1) * self.dt
+        """Sample instants ``t_k``, s (read-only)."""
+        return self._samples[0]
 
     def inputs(self) -> Array:
-        """Sampled inputs ``w_k``, shape (K+1, 2): columns [set-point or force, road]."""
-        t = self.time()
-        first = self.force if self.force is not None else self.setpoint
-        return np.column_stack([first.sample(t), self.road.sample(t)])
+        """Sampled inputs ``w_k``, (K+1, 2): columns [set-point or force, road] (read-only)."""
+        return self._samples[1]
 
     def reference(self) -> Array:
-        """The set-point the error is measured against, m (zero in open loop)."""
-        if self.open_loop:
-            return np.zeros(self.n_steps + 1)
-        return self.setpoint.sample(self.time())
+        """The set-point the error is measured against, m (zero in open loop; read-only)."""
+        return self._samples[2]
+
+    @cached_property
+    def _samples(self) -> tuple[Array, Array, Array]:
+        t = np.arange(self.n_steps + 1) * self.dt
+        first = self.force if self.force is not None else self.setpoint
+        w = np.column_stack([first.sample(t), self.road.sample(t)])
+        r = np.zeros_like(t) if self.open_loop else w[:, 0].copy()
+        for a in (t, w, r):
+            a.flags.writeable = False
+        return t, w, r

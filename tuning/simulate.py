@@ -52,7 +52,8 @@ class Response:
     r, road : (K+1,) ndarray
         Set-point and road height, m (in open loop ``r`` is 0 and ``force`` holds the input).
     y, u : (S, K+1) ndarray or None
-        Displacement ``Zs − Zus`` (m) and actuator force (N); None on the fast path.
+        Displacement ``Zs − Zus`` (m) and actuator force (N); None on the fast path; NaN rows
+        for unstable candidates, which are never stepped.
     stable : (S,) bool ndarray
         False where the loop has an eigenvalue with positive real part.
     criteria : dict of str to (S,) ndarray
@@ -262,7 +263,7 @@ def simulate(
     *,
     trajectories: bool = False,
     n_jobs: int = 1,
-    min_chunk: int = 256,
+    min_chunk: int = 64,
 ) -> Response:
     """Simulate S candidates through a scenario and compute their criteria.
 
