@@ -32,7 +32,12 @@ TOP_KEYS = (
     "controllers",
     "scenarios",
     "plots",
+    "tuning",
+    "tuners",
+    "bounds",
 )
+TUNING_KEYS = ("tuner", "objective", "scenario", "budget", "seed", "jobs", "derivative", "filter_n")
+BOUNDS_KEYS = ("kc", "ti", "td", "log_kc")
 PLANT_KEYS = {
     "quarter-car": ("kind", "ms", "mus", "cs", "ks", "kus"),
     "tf": ("kind", "num", "den"),
@@ -61,6 +66,38 @@ class ControllerSpec:
 
 
 @dataclass(frozen=True)
+class TuningSpec:
+    """The ``[tuning]``, ``[tuners.NAME]`` and ``[bounds]`` tables: defaults of ``tuning tune``.
+
+    Attributes
+    ----------
+    tuner : str
+    objective : str or dict
+        A name, ``"module:function"``, or a table with parameters.
+    scenario : str
+    budget, seed : int
+    jobs : int or None
+        Worker processes; None for all cores.
+    structure : PID
+        Derivative options of the tuned PID.
+    options : dict of str to dict
+        Options per tuner name.
+    bounds : dict
+        Overrides of the default bounds: ``kc``, ``ti``, ``td`` as [low, high], ``log_kc``.
+    """
+
+    tuner: str = "ga"
+    objective: str | dict[str, Any] = "ise"
+    scenario: str = "1"
+    budget: int = 2000
+    seed: int = 0
+    jobs: int | None = None
+    structure: PID = field(default_factory=PID)
+    options: dict[str, dict[str, Any]] = field(default_factory=dict)
+    bounds: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
 class Config:
     """A validated config and the objects built from it."""
 
@@ -70,6 +107,7 @@ class Config:
     scenarios: dict[str, Scenario]
     plot_groups: list[list[str]] = field(default_factory=list)
     source: str = "<memory>"
+    tuning: TuningSpec = field(default_factory=TuningSpec)
 
     @property
     def digest(self) -> str:
@@ -275,6 +313,54 @@ def _controllers(data: dict[str, Any]) -> dict[str, ControllerSpec]:
     return out
 
 
+def _integer(
+    tbl: dict[str, Any], key: str, where: str, default: int | None, low: int
+) -> int | None:
+    if key not in tbl:
+        return default
+    v = tbl[key]
+    if isinstance(v, bool) or not isinstance(v, int) or v < low:
+        raise ConfigError(f"{where}.{key} must be an integer >= {low} (got {v!r})")
+    return v
+
+
+def _tuning(data: dict[str, Any]) -> TuningSpec:
+    tbl = _table(data.get("tuning", {}), "tuning")
+    _check_keys(tbl, TUNING_KEYS, "tuning")
+    tuner = tbl.get("tuner", "ga")
+    if not isinstance(tuner, str):
+        raise ConfigError(f"tuning.tuner must be a name (got {tuner!r})")
+    objective = tbl.get("objective", "ise")
+    if not isinstance(objective, str | dict):
+        raise ConfigError(f"tuning.objective must be a name or a table (got {objective!r})")
+    scenario = str(tbl.get("scenario", "1"))
+    deriv = _string(tbl, "derivative", "tuning", ("error", "measurement"), "error")
+    n = _number(tbl, "filter_n", "tuning", None, positive=True)
+    options = _table(data.get("tuners", {}), "tuners")
+    for name, opts in options.items():
+        _table(opts, f"tuners.{name}")
+    bounds = _table(data.get("bounds", {}), "bounds")
+    _check_keys(bounds, BOUNDS_KEYS, "bounds")
+    for key in ("kc", "ti", "td"):
+        if key in bounds:
+            pair = _numbers(bounds[key], f"bounds.{key}")
+            if len(pair) != 2:
+                raise ConfigError(f"bounds.{key} must be [low, high] (got {bounds[key]!r})")
+    if "log_kc" in bounds and not isinstance(bounds["log_kc"], bool):
+        raise ConfigError(f"bounds.log_kc must be true or false (got {bounds['log_kc']!r})")
+    return TuningSpec(
+        tuner=tuner,
+        objective=objective,
+        scenario=scenario,
+        budget=_integer(tbl, "budget", "tuning", 2000, 1),
+        seed=_integer(tbl, "seed", "tuning", 0, 0),
+        jobs=_integer(tbl, "jobs", "tuning", None, 1),
+        structure=PID(deriv, n),
+        options={str(k): dict(v) for k, v in options.items()},
+        bounds=dict(bounds),
+    )
+
+
 def build(data: dict[str, Any], source: str = "<memory>") -> Config:
     """Validate a config's data and build its objects.
 
@@ -312,7 +398,7 @@ def build(data: dict[str, Any], source: str = "<memory>") -> Config:
                 raise ConfigError(
                     f"plots.groups names unknown controller {n!r}{_hint(n, controllers)}"
                 )
-    return Config(data, loop, controllers, scenarios, groups, source)
+    return Config(data, loop, controllers, scenarios, groups, source, _tuning(data))
 
 
 def parse_override(text: str) -> tuple[list[str], Any]:

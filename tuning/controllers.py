@@ -14,10 +14,9 @@ from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import signal
 
 from tuning.errors import ConfigError
-from tuning.plant import TransferFunction
+from tuning.plant import TransferFunction, canonical
 
 Array = NDArray[np.float64]
 
@@ -306,8 +305,7 @@ def _cascade(sos: Array) -> tuple[Array, Array, Array, float]:
         if a1.size == 1:  # a static gain
             As, Bs, Cs, Ds = np.zeros((0, 0)), np.zeros(0), np.zeros(0), float(b1[0] / a1[0])
         else:
-            As, Bs2, Cs2, Ds2 = signal.tf2ss(b1 if b1.size else [0.0], a1)
-            Bs, Cs, Ds = Bs2[:, 0], Cs2[0], float(Ds2[0, 0])
+            As, Bs, Cs, Ds = canonical(b1 if b1.size else np.zeros(1), a1)
         # series: the section takes the previous output y = C x + D u
         n1, n2 = A.shape[0], As.shape[0]
         An = np.zeros((n1 + n2, n1 + n2))

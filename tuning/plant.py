@@ -163,6 +163,22 @@ class QuarterCar:
         return LinearPlant(A, B, E, C, D, self.gp(), self.gd(), name=self.name)
 
 
+def canonical(b: Array, a: Array) -> tuple[Array, Array, Array, float]:
+    """Controllable canonical realisation of a proper SISO ``b(s)/a(s)``."""
+    a = np.asarray(a, dtype=float)
+    bb = np.zeros(a.size)
+    bb[a.size - np.asarray(b).size :] = b
+    bb, a = bb / a[0], a / a[0]
+    n = a.size - 1
+    A = np.zeros((n, n))
+    A[0, :] = -a[1:]
+    A[1:, :-1] = np.eye(n - 1)
+    B = np.zeros(n)
+    B[0] = 1.0
+    D = float(bb[0])
+    return A, B, bb[1:] - D * a[1:], D
+
+
 def plant_from_tf(num: list[float], den: list[float], name: str = "plant") -> LinearPlant:
     """A generic SISO plant from numerator and denominator coefficients.
 
@@ -189,21 +205,10 @@ def plant_from_tf(num: list[float], den: list[float], name: str = "plant") -> Li
         )
     if not (np.all(np.isfinite(numa)) and np.all(np.isfinite(dena))):
         raise ConfigError("plant.num and plant.den must be finite numbers")
-    lead = dena[0]
-    a = dena[1:] / lead
-    n = a.size
-    b = np.zeros(n + 1)
-    b[n + 1 - numa.size :] = numa / lead
-    d = b[0]
-    c_row = b[1:] - d * a
-    A = np.zeros((n, n))
-    A[0, :] = -a
-    A[1:, :-1] = np.eye(n - 1)
-    B = np.zeros(n)
-    B[0] = 1.0
+    A, B, c_row, d = canonical(numa, dena)
     gp = TransferFunction(numa, dena)
     gd = TransferFunction(np.array([0.0]), dena)
-    return LinearPlant(A, B, np.zeros(n), c_row, float(d), gp, gd, name=name)
+    return LinearPlant(A, B, np.zeros(A.shape[0]), c_row, d, gp, gd, name=name)
 
 
 def plant_from_ss(

@@ -1,0 +1,43 @@
+"""Plugins used by the tests, importable as ``plugins_for_tests:NAME``."""
+
+import numpy as np
+
+from tuning.controllers import Gains
+
+
+def overshoot_then_ise(response):
+    """Overshoot (%) first, ISE as a tie-breaker: a different optimum than ISE alone."""
+    return response["overshoot"] + 1e3 * response["ise"]
+
+
+overshoot_then_ise.trajectories = False
+
+
+def wrong_shape(response):
+    """Returns one number for the whole batch: an error."""
+    return np.array([1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0])[: response.size + 1]
+
+
+def nan_cost(response):
+    """Returns NaN: an error."""
+    return np.full(response.size, np.nan)
+
+
+class CenterTuner:
+    """A plugin tuner: scores the centre of the unit cube, then a few random points."""
+
+    def tune(self, problem, rng):
+        problem.evaluate(problem.bounds.from_unit(np.full((1, 3), 0.5)))
+        while not problem.exhausted:
+            problem.evaluate(problem.bounds.from_unit(rng.random((min(5, problem.remaining), 3))))
+        return problem.best()[0]
+
+
+def function_tuner(problem, rng):
+    """A plugin tuner written as a function."""
+    problem.evaluate(problem.bounds.from_unit(rng.random((min(4, problem.remaining), 3))))
+    g, _ = problem.best()
+    return Gains(g.kc, g.ti, g.td)
+
+
+this_is_not_callable = 42

@@ -1,0 +1,197 @@
+"""Objectives: a simulated batch `Response` in, one cost per candidate out.
+
+Built in: the paper's criteria ``ise`` (its eq. 8), ``iae``, ``itse``, ``itae``, and two
+composable ones, ``weighted`` (a weighted sum of criteria, e.g. with actuator effort) and
+``overshoot-penalty``. A researcher's own objective is a function ``f(response) -> costs``
+registered with `register_objective`, given as ``"module:function"``, or exposed through the
+``tuning.objectives`` entry point.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from tuning.errors import ConfigError
+from tuning.registry import Registry
+from tuning.simulate import CRITERIA, Response
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class Objective:
+    """A named cost function of a batch response.
+
+    Parameters
+    ----------
+    name : str
+    fn : callable
+        ``fn(response) -> (S,)`` costs, lower is better.
+    trajectories : bool
+        The function reads ``response.y`` / ``response.u`` (the simulator then keeps them);
+        False when it uses only the criteria (the fast path).
+    summary : str
+        One line for ``tuning list``.
+    """
+
+    name: str
+    fn: Callable[[Response], Array]
+    trajectories: bool = False
+    summary: str = ""
+    params: dict[str, Any] = field(default_factory=dict)
+
+    def __call__(self, response: Response) -> Array:
+        """Costs of every candidate of ``response``."""
+        return np.asarray(self.fn(response), dtype=float)
+
+
+def _wrap(name: str, obj: Any) -> Objective:
+    if isinstance(obj, Objective):
+        return obj
+    if callable(obj):
+        doc = (obj.__doc__ or "").strip().splitlines()
+        return Objective(
+            name,
+            obj,
+            trajectories=bool(getattr(obj, "trajectories", True)),
+            summary=doc[0] if doc else "user objective",
+        )
+    raise ConfigError(f"objective {name!r} is a {type(obj).__name__}, not a function")
+
+
+OBJECTIVES: Registry[Objective] = Registry("objective", "tuning.objectives", _wrap)
+
+
+def register_objective(
+    name: str, *, trajectories: bool = False
+) -> Callable[[Callable[[Response], Array]], Callable[[Response], Array]]:
+    """Decorator: register ``f(response) -> costs`` as the objective ``name``.
+
+    Parameters
+    ----------
+    name : str
+        Name to use in configs and on the command line.
+    trajectories : bool
+        Set True if the function reads ``response.y`` or ``response.u``.
+    """
+
+    def deco(fn: Callable[[Response], Array]) -> Callable[[Response], Array]:
+        doc = (fn.__doc__ or "").strip().splitlines()
+        OBJECTIVES.add(name, Objective(name, fn, trajectories, doc[0] if doc else ""))
+        return fn
+
+    return deco
+
+
+def _criterion(key: str, summary: str) -> None:
+    OBJECTIVES.add(key, Objective(key, lambda r, k=key: r[k], False, summary))
+
+
+_criterion("ise", "integral of squared error, ∫ e² dt (the paper's eq. 8), m²·s")
+_criterion("iae", "integral of absolute error, ∫ |e| dt, m·s")
+_criterion("itse", "integral of time-weighted squared error, ∫ t e² dt, m²·s²")
+_criterion("itae", "integral of time-weighted absolute error, ∫ t |e| dt, m·s²")
+
+
+def weighted(weights: dict[str, float]) -> Objective:
+    """A weighted sum of criteria, e.g. ``{"ise": 1.0, "max_force": 1e-9}``.
+
+    Parameters
+    ----------
+    weights : dict of str to float
+        Criterion name (see `tuning.simulate.CRITERIA`) to weight (in the inverse unit of
+        the criterion, so that every term is dimensionless or shares the objective's unit).
+    """
+    if not weights:
+        raise ConfigError(
+            "objective weighted needs weights, e.g. weights = {ise = 1.0, max_force = 1e-9}"
+        )
+    for k, w in weights.items():
+        if k not in CRITERIA:
+            raise ConfigError(
+                f"objective weighted: unknown criterion {k!r}; valid: {', '.join(CRITERIA)}"
+            )
+        if isinstance(w, bool) or not isinstance(w, int | float) or not np.isfinite(w):
+            raise ConfigError(
+                f"objective weighted: weight of {k!r} must be a finite number (got {w!r})"
+            )
+
+    def fn(r: Response) -> Array:
+        total = np.zeros(r.size)
+        for k, w in weights.items():
+            v = r[k]
+            total = total + w * np.where(np.isnan(v), np.inf, v)
+        return total
+
+    return Objective("weighted", fn, False, "weighted sum of criteria", {"weights": dict(weights)})
+
+
+def overshoot_penalty(base: str = "ise", limit: float = 20.0, weight: float = 1.0) -> Objective:
+    """``base`` criterion times ``1 + weight · max(0, overshoot − limit)/100``.
+
+    Parameters
+    ----------
+    base : str
+        Criterion to minimise (``ise``, ``iae``, ``itse``, ``itae``).
+    limit : float
+        Overshoot allowed without penalty, % of the set-point.
+    weight : float
+        Relative penalty per 100 percentage points above ``limit``.
+    """
+    if base not in ("ise", "iae", "itse", "itae"):
+        raise ConfigError(f"overshoot-penalty: base must be ise, iae, itse or itae (got {base!r})")
+    if not (np.isfinite(limit) and limit >= 0) or not (np.isfinite(weight) and weight >= 0):
+        raise ConfigError("overshoot-penalty: limit and weight must be finite numbers >= 0")
+
+    def fn(r: Response) -> Array:
+        excess = np.maximum(np.nan_to_num(r["overshoot"], nan=0.0) - limit, 0.0) / 100.0
+        return r[base] * (1.0 + weight * excess)
+
+    return Objective(
+        "overshoot-penalty",
+        fn,
+        False,
+        "a criterion with a penalty on overshoot above a limit",
+        {"base": base, "limit": limit, "weight": weight},
+    )
+
+
+OBJECTIVES.add("weighted", weighted({"ise": 1.0, "max_force": 1e-12}))
+OBJECTIVES.add("overshoot-penalty", overshoot_penalty())
+
+
+def resolve(spec: str | dict[str, Any]) -> Objective:
+    """An objective from a name, ``"module:function"``, or a table with parameters.
+
+    ``{name = "weighted", weights = {...}}`` and ``{name = "overshoot-penalty", base,
+    limit, weight}`` build the composable objectives with those parameters.
+    """
+    if isinstance(spec, str):
+        return OBJECTIVES.get(spec)
+    if isinstance(spec, dict):
+        name = spec.get("name")
+        params = {k: v for k, v in spec.items() if k != "name"}
+        if name == "weighted":
+            extra = set(params) - {"weights"}
+            if extra:
+                raise ConfigError(f"objective weighted takes only weights (got {sorted(extra)})")
+            return weighted(params.get("weights", {}))
+        if name == "overshoot-penalty":
+            extra = set(params) - {"base", "limit", "weight"}
+            if extra:
+                raise ConfigError(
+                    f"objective overshoot-penalty takes base, limit, weight (got {sorted(extra)})"
+                )
+            return overshoot_penalty(**params)
+        if isinstance(name, str) and not params:
+            return OBJECTIVES.get(name)
+        raise ConfigError(
+            "objective table must be {name = 'weighted', weights = {...}} or "
+            f"{{name = 'overshoot-penalty', ...}} (got {spec!r})"
+        )
+    raise ConfigError(f"objective must be a name or a table (got {spec!r})")

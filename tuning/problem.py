@@ -1,0 +1,260 @@
+"""The Problem: the only door a tuner has to the loop.
+
+A `Problem` holds the bounds of the search, the scenario, the objective and the evaluation
+budget. ``evaluate(K)`` scores a whole batch of candidate gains by simulating the closed loop
+(split over ``n_jobs`` worker processes), counts every evaluation itself and keeps the history.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from tuning.controllers import PID, Gains
+from tuning.errors import ConfigError
+from tuning.loop import Loop
+from tuning.objectives import Objective
+from tuning.scenario import Scenario
+from tuning.simulate import simulate
+
+Array = NDArray[np.float64]
+
+#: the finite cost given to an unstable or non-finite candidate
+PENALTY = 1e10
+
+
+@dataclass(frozen=True)
+class Bounds:
+    """Search bounds of ``[kc (N/m), ti (s), td (s)]``.
+
+    Parameters
+    ----------
+    kc, ti, td : (float, float)
+        Lowest and highest value of each gain.
+    log_kc : bool
+        Search Kc on a log scale (the default: its plausible range spans decades).
+    """
+
+    kc: tuple[float, float]
+    ti: tuple[float, float]
+    td: tuple[float, float]
+    log_kc: bool = True
+
+    def __post_init__(self) -> None:
+        for key in ("kc", "ti", "td"):
+            lo, hi = getattr(self, key)
+            if not (np.isfinite(lo) and np.isfinite(hi)):
+                raise ConfigError(f"bounds.{key} must be finite numbers (got [{lo}, {hi}])")
+            if not lo < hi:
+                raise ConfigError(
+                    f"bounds.{key} must be [low, high] with low < high (got [{lo}, {hi}])"
+                )
+        if self.kc[0] <= 0 and self.log_kc:
+            raise ConfigError(
+                f"bounds.kc must be > 0 for a log-scale search (got low = {self.kc[0]}); "
+                "give a positive low bound or set bounds.log_kc = false"
+            )
+        if self.ti[0] <= 0:
+            raise ConfigError(f"bounds.ti must be > 0, s (got low = {self.ti[0]})")
+        if self.td[0] < 0:
+            raise ConfigError(f"bounds.td must be >= 0, s (got low = {self.td[0]})")
+
+    @classmethod
+    def from_ultimate(cls, ku: float, pu: float) -> Bounds:
+        """Default bounds from the ultimate gain ``ku`` (N/m) and period ``pu`` (s).
+
+        ``kc`` in [1e-5, 1]·Ku (log), ``ti`` in [0.5, 200]·Pu, ``td`` in [0, 10]·Pu:
+        wide enough to hold the paper's controllers (its GA PID has Kc ≈ Ku/1000,
+        τI ≈ 14 Pu, τD ≈ 2.6 Pu) and every rule's gains (at most 0.6 Ku, at least Pu/2).
+        """
+        return cls((1e-5 * ku, ku), (0.5 * pu, 200.0 * pu), (0.0, 10.0 * pu))
+
+    @property
+    def low(self) -> Array:
+        """Lower corner ``[kc, ti, td]``."""
+        return np.array([self.kc[0], self.ti[0], self.td[0]])
+
+    @property
+    def high(self) -> Array:
+        """Upper corner ``[kc, ti, td]``."""
+        return np.array([self.kc[1], self.ti[1], self.td[1]])
+
+    def from_unit(self, U: Array) -> Array:
+        """Map points of the unit cube (S, 3) to gains (S, 3)."""
+        U = np.clip(np.atleast_2d(np.asarray(U, dtype=float)), 0.0, 1.0)
+        K = self.low + U * (self.high - self.low)
+        if self.log_kc:
+            lo, hi = np.log(self.kc[0]), np.log(self.kc[1])
+            K[:, 0] = np.exp(lo + U[:, 0] * (hi - lo))
+        return np.clip(K, self.low, self.high)
+
+    def to_unit(self, K: Array) -> Array:
+        """Map gains (S, 3) to the unit cube (inverse of `from_unit`)."""
+        K = np.atleast_2d(np.asarray(K, dtype=float))
+        U = (K - self.low) / (self.high - self.low)
+        if self.log_kc:
+            lo, hi = np.log(self.kc[0]), np.log(self.kc[1])
+            U[:, 0] = (np.log(K[:, 0]) - lo) / (hi - lo)
+        return U
+
+    def contains(self, K: Array) -> NDArray[np.bool_]:
+        """Which rows of ``K`` (S, 3) lie inside the bounds (inclusive).
+
+        ``ti = inf`` (no integral action) counts as inside.
+        """
+        K = np.atleast_2d(np.asarray(K, dtype=float))
+        inside = (K >= self.low) & (K <= self.high)
+        inside[:, 1] |= np.isposinf(K[:, 1])
+        return np.all(inside, axis=1)
+
+
+@dataclass
+class History:
+    """Every evaluated candidate: gains (S, 3), cost, batch number, and why it was penalised."""
+
+    K: list[Array] = field(default_factory=list)
+    cost: list[Array] = field(default_factory=list)
+    batch: list[Array] = field(default_factory=list)
+    penalised: list[Array] = field(default_factory=list)
+
+    def arrays(self) -> tuple[Array, Array, NDArray[np.int64], NDArray[np.bool_]]:
+        """``(K, cost, batch, penalised)`` as arrays over all evaluations, in order."""
+        if not self.K:
+            return np.zeros((0, 3)), np.zeros(0), np.zeros(0, dtype=int), np.zeros(0, dtype=bool)
+        return (
+            np.concatenate(self.K),
+            np.concatenate(self.cost),
+            np.concatenate(self.batch),
+            np.concatenate(self.penalised),
+        )
+
+
+class Problem:
+    """What a tuner sees: bounds, budget, and ``evaluate`` for a batch of gains.
+
+    Parameters
+    ----------
+    loop : Loop
+    scenario : Scenario
+        A closed-loop scenario.
+    objective : Objective
+    bounds : Bounds
+    budget : int
+        Most evaluations (candidates simulated) allowed.
+    structure : PID
+        Derivative options of the tuned PID (the gains vary, the structure does not).
+    n_jobs : int
+        Worker processes for a batch (joblib); in-process for small batches.
+    min_chunk : int
+        Smallest chunk worth a worker (candidates).
+    """
+
+    def __init__(
+        self,
+        loop: Loop,
+        scenario: Scenario,
+        objective: Objective,
+        bounds: Bounds,
+        budget: int,
+        structure: PID | None = None,
+        n_jobs: int = 1,
+        min_chunk: int = 64,
+    ) -> None:
+        if scenario.open_loop:
+            raise ConfigError(
+                f"scenario {scenario.name!r} is open loop (it gives a force); tune on a "
+                "closed-loop scenario with a setpoint"
+            )
+        if isinstance(budget, bool) or not isinstance(budget, int | np.integer) or budget < 1:
+            raise ConfigError(f"budget must be an integer >= 1 (got {budget!r})")
+        if isinstance(n_jobs, bool) or not isinstance(n_jobs, int | np.integer) or n_jobs < 1:
+            raise ConfigError(f"jobs must be an integer >= 1 (got {n_jobs!r})")
+        self.loop = loop
+        self.scenario = scenario
+        self.objective = objective
+        self.bounds = bounds
+        self.budget = int(budget)
+        self.structure = structure or PID()
+        self.n_jobs = int(n_jobs)
+        self.min_chunk = int(min_chunk)
+        self.history = History()
+        self.n_evals = 0
+        self.n_batches = 0
+        self.best_cost = np.inf
+        self.best_K: Array | None = None
+        self.n_out_of_bounds = 0
+        self.info: dict[str, float] = {}
+        self.listeners: list = []
+
+    @property
+    def remaining(self) -> int:
+        """Evaluations left in the budget."""
+        return self.budget - self.n_evals
+
+    @property
+    def exhausted(self) -> bool:
+        """True when the budget is spent."""
+        return self.n_evals >= self.budget
+
+    def evaluate(self, K: Array) -> Array:
+        """Costs of a batch of gains ``K`` (S, 3) = ``[kc, ti, td]`` per row.
+
+        Rows beyond the remaining budget are not simulated and cost +inf; a tuner should
+        check `remaining` and stop once `exhausted`. Unstable loops cost `PENALTY`. Rows
+        outside the bounds are simulated as given and counted in ``n_out_of_bounds``.
+        """
+        K = np.atleast_2d(np.asarray(K, dtype=float))
+        if K.ndim != 2 or K.shape[1] != 3:
+            raise ValueError(f"evaluate takes gains of shape (S, 3); got {K.shape}")
+        costs = np.full(K.shape[0], np.inf)
+        n = min(K.shape[0], self.remaining)
+        if n <= 0:
+            return costs
+        Kb = K[:n].copy()
+        self.n_out_of_bounds += int(np.sum(~self.bounds.contains(Kb)))
+        resp = simulate(
+            self.loop,
+            self.scenario,
+            self.structure,
+            Kb,
+            trajectories=self.objective.trajectories,
+            n_jobs=self.n_jobs,
+            min_chunk=self.min_chunk,
+        )
+        c = np.asarray(self.objective(resp), dtype=float)
+        if c.shape != (n,):
+            raise ConfigError(
+                f"objective {self.objective.name!r} returned shape {c.shape} for a batch of {n}; "
+                f"it must return one cost per candidate, shape ({n},)"
+            )
+        stable = resp.stable
+        if np.any(np.isnan(c) & stable):
+            raise ConfigError(
+                f"objective {self.objective.name!r} returned NaN for a stable candidate "
+                f"(gains {Kb[np.isnan(c) & stable][0].tolist()}); it must return finite costs"
+            )
+        bad = ~stable | ~np.isfinite(c)
+        c = np.where(bad, PENALTY, np.minimum(c, PENALTY))
+        costs[:n] = c
+        self.history.K.append(Kb)
+        self.history.cost.append(c)
+        self.history.batch.append(np.full(n, self.n_batches))
+        self.history.penalised.append(bad)
+        self.n_evals += n
+        self.n_batches += 1
+        i = int(np.argmin(c))
+        if c[i] < self.best_cost:
+            self.best_cost = float(c[i])
+            self.best_K = Kb[i].copy()
+        for listener in self.listeners:
+            listener(self)
+        return costs
+
+    def best(self) -> tuple[Gains, float]:
+        """The best gains evaluated so far and their cost."""
+        if self.best_K is None:
+            raise RuntimeError("no candidate has been evaluated")
+        kc, ti, td = self.best_K
+        return Gains(float(kc), None if np.isinf(ti) else float(ti), float(td)), self.best_cost

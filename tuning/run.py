@@ -1,0 +1,122 @@
+"""Run a tuner on a problem and wrap what it found in a `Result`."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from tuning.controllers import Gains
+from tuning.errors import ConfigError
+from tuning.objectives import resolve as resolve_objective
+from tuning.problem import Bounds, Problem
+from tuning.result import Result
+from tuning.tuners import ultimate_point
+
+
+def run_tuner(
+    tuner, problem: Problem, seed: int = 0, *, config_digest: str = "", name: str | None = None
+) -> Result:
+    """Run ``tuner`` on ``problem`` with randomness from ``seed``.
+
+    The returned gains are scored by the Problem if the tuner did not evaluate them (and the
+    budget allows); the result's cost is always the Problem's own number for those gains.
+    """
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+        raise ConfigError(f"seed must be an integer >= 0 (got {seed!r})")
+    rng = np.random.default_rng(int(seed))
+    t0 = time.perf_counter()
+    gains = tuner.tune(problem, rng)
+    wall = time.perf_counter() - t0
+    if not isinstance(gains, Gains):
+        raise ConfigError(
+            f"tuner {name or getattr(tuner, 'name', '?')!r} returned {type(gains).__name__}, "
+            "not tuning.Gains"
+        )
+    K, cost, batch, pen = problem.history.arrays()
+    row = gains.as_row()
+    match = np.flatnonzero(np.all(K == row, axis=1)) if K.size else np.zeros(0, dtype=int)
+    if match.size:
+        c = float(cost[match[0]])
+    elif not problem.exhausted:
+        c = float(problem.evaluate(row[None])[0])
+        K, cost, batch, pen = problem.history.arrays()
+    else:
+        c = float("nan")  # the tuner returned gains it never scored and the budget is spent
+    return Result(
+        tuner=name or getattr(tuner, "name", type(tuner).__name__),
+        objective=problem.objective.name,
+        scenario=problem.scenario.name,
+        gains=gains,
+        cost=c,
+        n_evals=problem.n_evals,
+        wall_time_s=wall,
+        seed=int(seed),
+        history={
+            "K": K.tolist(),
+            "cost": cost.tolist(),
+            "batch": batch.tolist(),
+            "penalised": pen.tolist(),
+        },
+        info=dict(problem.info),
+        structure={
+            "derivative": problem.structure.derivative,
+            "filter_n": problem.structure.filter_n,
+        },
+        n_penalised=int(pen.sum()),
+        config_digest=config_digest,
+    )
+
+
+def default_jobs() -> int:
+    """All cores of this machine."""
+    import os
+
+    return max(1, os.cpu_count() or 1)
+
+
+def bounds_for(loop, overrides: dict | None = None) -> Bounds:
+    """Default bounds from the loop's ultimate point, with config overrides applied.
+
+    Where the loop has no finite ultimate gain, every bound must come from the config.
+    """
+    overrides = dict(overrides or {})
+    try:
+        ku, pu = ultimate_point(loop)
+        base = Bounds.from_ultimate(ku, pu)
+        kc, ti, td = base.kc, base.ti, base.td
+    except ConfigError:
+        missing = [k for k in ("kc", "ti", "td") if k not in overrides]
+        if missing:
+            raise ConfigError(
+                "the loop has no finite ultimate gain to derive default bounds from; give "
+                + ", ".join(f"bounds.{k} = [low, high]" for k in missing)
+            ) from None
+        kc = ti = td = (0.0, 1.0)
+    return Bounds(
+        tuple(overrides.get("kc", kc)),
+        tuple(overrides.get("ti", ti)),
+        tuple(overrides.get("td", td)),
+        bool(overrides.get("log_kc", True)),
+    )
+
+
+def problem_from_config(
+    cfg,
+    *,
+    scenario: str | None = None,
+    objective: str | dict | None = None,
+    budget: int | None = None,
+    jobs: int | None = None,
+) -> Problem:
+    """The Problem described by a config's ``[tuning]`` and ``[bounds]``, with overrides."""
+    spec = cfg.tuning
+    return Problem(
+        cfg.loop,
+        cfg.scenario(scenario or spec.scenario),
+        resolve_objective(objective if objective is not None else spec.objective),
+        bounds_for(cfg.loop, spec.bounds),
+        budget if budget is not None else spec.budget,
+        structure=spec.structure,
+        n_jobs=jobs or spec.jobs or default_jobs(),
+    )

@@ -1,0 +1,136 @@
+"""Bayesian optimisation with Optuna, by batched ask/tell."""
+
+from __future__ import annotations
+
+import importlib.util
+import logging
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+
+from tuning.controllers import Gains
+from tuning.errors import ConfigError
+from tuning.tuners._base import register_tuner
+
+SAMPLERS = ("tpe", "cmaes", "random", "gp")
+
+
+@register_tuner("bayes")
+@dataclass(frozen=True)
+class Bayes:
+    """Bayesian optimisation (Optuna TPE, then a CMA-ES refinement), batched ask/tell.
+
+    The global model (TPE by default) spends the first ``1 − refine`` of the budget; then
+    Optuna's CMA-ES sampler starts from the best trial and refines it locally. TPE alone
+    finds the basin but not its bottom: on the paper's scenario 1 it gets 3.7 % below the
+    paper's GA PID in 1,000 evaluations (median of 5 seeds), TPE + CMA-ES 6.0 %
+    (README, "Tuners").
+
+    Parameters
+    ----------
+    sampler : {"tpe", "cmaes", "random", "gp"}
+        Optuna sampler of the global phase. ``"gp"`` needs torch.
+    batch : int
+        Trials asked before their costs are told (one `evaluate` call per batch).
+    n_startup : int
+        Random trials before the model takes over (TPE and GP).
+    refine : float
+        Fraction of the budget for the CMA-ES refinement from the best trial; 0 for none.
+    sigma0 : float
+        Initial step of the refinement, relative to each parameter's (log-)range.
+    storage : str or None
+        Optuna storage URL, e.g. ``"sqlite:///out/study.db"``: the study can then be inspected
+        with Optuna's own tools and resumed. None keeps it in memory.
+    study_name : str
+        Name of the study in the storage.
+    """
+
+    sampler: str = "tpe"
+    batch: int = 8
+    n_startup: int = 16
+    refine: float = 0.7
+    sigma0: float = 0.05
+    storage: str | None = None
+    study_name: str = "tuning"
+
+    def __post_init__(self) -> None:
+        if self.sampler not in SAMPLERS:
+            raise ConfigError(
+                f"bayes: sampler must be one of {', '.join(SAMPLERS)} (got {self.sampler!r})"
+            )
+        if (self.sampler == "cmaes" or self.refine > 0) and importlib.util.find_spec(
+            "cmaes"
+        ) is None:
+            raise ConfigError(
+                "bayes: CMA-ES needs the cmaes package: pip install cmaes (or refine = 0)"
+            )
+        if not 0 <= self.refine < 1:
+            raise ConfigError(f"bayes: refine must be in [0, 1) (got {self.refine!r})")
+        if not self.sigma0 > 0:
+            raise ConfigError(f"bayes: sigma0 must be > 0 (got {self.sigma0!r})")
+        if self.sampler == "gp" and importlib.util.find_spec("torch") is None:
+            raise ConfigError("bayes: sampler 'gp' needs torch: pip install torch (or use 'tpe')")
+        if not (isinstance(self.batch, int) and self.batch >= 1):
+            raise ConfigError(f"bayes: batch must be an integer >= 1 (got {self.batch!r})")
+        if not (isinstance(self.n_startup, int) and self.n_startup >= 0):
+            raise ConfigError(f"bayes: n_startup must be an integer >= 0 (got {self.n_startup!r})")
+
+    def _make_sampler(self, seed: int):
+        import optuna
+
+        if self.sampler == "tpe":
+            return optuna.samplers.TPESampler(
+                seed=seed, n_startup_trials=self.n_startup, multivariate=True, constant_liar=True
+            )
+        if self.sampler == "cmaes":
+            return optuna.samplers.CmaEsSampler(seed=seed)
+        if self.sampler == "gp":
+            return optuna.samplers.GPSampler(seed=seed, n_startup_trials=self.n_startup)
+        return optuna.samplers.RandomSampler(seed=seed)
+
+    def tune(self, problem, rng: np.random.Generator) -> Gains:
+        """Ask a batch, score it with one `evaluate`, tell the costs; until the budget is spent."""
+        import optuna
+        from optuna.distributions import FloatDistribution
+
+        optuna.logging.set_verbosity(logging.WARNING)
+        b = problem.bounds
+        dists = {
+            "kc": FloatDistribution(b.kc[0], b.kc[1], log=b.log_kc),
+            "ti": FloatDistribution(b.ti[0], b.ti[1]),
+            "td": FloatDistribution(b.td[0], b.td[1]),
+        }
+        seed = int(rng.integers(2**31))
+        try:
+            study = optuna.create_study(
+                direction="minimize",
+                sampler=self._make_sampler(seed),
+                storage=self.storage,
+                study_name=self.study_name,
+                load_if_exists=self.storage is not None,
+            )
+        except Exception as exc:
+            raise ConfigError(f"bayes: cannot open storage {self.storage!r}: {exc}") from exc
+        n_global = problem.n_evals + max(1, int(round((1.0 - self.refine) * problem.remaining)))
+        refining = self.refine == 0 or self.sampler == "cmaes"
+        while not problem.exhausted:
+            if not refining and problem.n_evals >= n_global and study.trials:
+                # CMA-ES from the best trial; optuna's CMA-ES works in the (log-)scaled
+                # unit cube, so sigma0 is relative to each range
+                with warnings.catch_warnings():  # x0/sigma0: deprecated in optuna 4.9, kept to 6
+                    warnings.simplefilter("ignore")
+                    study.sampler = optuna.samplers.CmaEsSampler(
+                        x0=study.best_params, sigma0=self.sigma0, seed=seed
+                    )
+                refining = True
+            n = min(self.batch, problem.remaining)
+            if not refining:
+                n = min(n, n_global - problem.n_evals)
+            trials = [study.ask(dists) for _ in range(n)]
+            K = np.array([[t.params["kc"], t.params["ti"], t.params["td"]] for t in trials])
+            costs = problem.evaluate(K)
+            for t, c in zip(trials, costs, strict=True):
+                study.tell(t, float(c))
+        gains, _ = problem.best()
+        return gains

@@ -1,0 +1,78 @@
+"""Differential evolution with SciPy, vectorised: one `evaluate` call per generation."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import differential_evolution
+
+from tuning.controllers import Gains
+from tuning.errors import ConfigError
+from tuning.tuners._base import register_tuner
+
+
+@register_tuner("de")
+@dataclass(frozen=True)
+class DifferentialEvolution:
+    """Differential evolution (SciPy ``differential_evolution``, vectorised, in the unit cube).
+
+    Parameters
+    ----------
+    popsize : int
+        Population as a multiple of the 3 parameters (SciPy's ``popsize``).
+    strategy : str
+        SciPy's strategy, e.g. ``"best1bin"``, ``"rand1bin"``, ``"currenttobest1bin"``.
+    mutation : float or (float, float)
+        Differential weight, or a dithering range.
+    recombination : float
+        Crossover probability.
+    tol : float
+        SciPy's relative convergence tolerance; 0 runs until the budget is spent.
+    """
+
+    popsize: int = 10
+    strategy: str = "best1bin"
+    mutation: float | tuple[float, float] = (0.5, 1.0)
+    recombination: float = 0.7
+    tol: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.popsize, int) and self.popsize >= 2):
+            raise ConfigError(f"de: popsize must be an integer >= 2 (got {self.popsize!r})")
+        if not 0 <= self.recombination <= 1:
+            raise ConfigError(f"de: recombination must be in [0, 1] (got {self.recombination!r})")
+
+    def tune(self, problem, rng: np.random.Generator) -> Gains:
+        """Run SciPy's DE until the budget is spent (or it converges)."""
+        n_pop = self.popsize * 3
+        if problem.remaining < n_pop:
+            raise ConfigError(
+                f"de: the budget ({problem.remaining} evaluations left) is below one "
+                f"population ({n_pop}); raise the budget or lower popsize"
+            )
+        maxiter = max(problem.remaining // n_pop - 1, 0)
+
+        def cost(x: np.ndarray) -> np.ndarray:
+            # vectorised: x is (3, S); the Problem counts the evaluations itself
+            return problem.evaluate(problem.bounds.from_unit(x.T))
+
+        mutation = tuple(self.mutation) if isinstance(self.mutation, list) else self.mutation
+        differential_evolution(
+            cost,
+            bounds=[(0.0, 1.0)] * 3,
+            strategy=self.strategy,
+            maxiter=maxiter,
+            popsize=self.popsize,
+            tol=self.tol,
+            mutation=mutation,
+            recombination=self.recombination,
+            rng=rng,
+            polish=False,
+            init="latinhypercube",
+            updating="deferred",
+            vectorized=True,
+            callback=lambda intermediate_result: problem.exhausted,
+        )
+        gains, _ = problem.best()
+        return gains
