@@ -23,9 +23,9 @@ class Bayes:
 
     The global model (TPE by default) spends the first ``1 − refine`` of the budget; then
     Optuna's CMA-ES sampler starts from the best trial and refines it locally. TPE alone
-    finds the basin but not its bottom: on the paper's scenario 1 it gets 3.7 % below the
+    finds the basin but not its bottom: on the paper's scenario 1 it gets 4.5 % below the
     paper's GA PID in 1,000 evaluations (median of 5 seeds), TPE + CMA-ES 6.0 %
-    (README, "Tuners").
+    (``benchmarks/tuner_figures.py``).
 
     Parameters
     ----------
