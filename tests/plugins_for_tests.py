@@ -41,3 +41,17 @@ def function_tuner(problem, rng):
 
 
 this_is_not_callable = 42
+
+
+def nan_for_slow_loops(response):
+    """ISE, but NaN where the overshoot exceeds 100 % (some candidates only)."""
+    c = response["ise"].copy()
+    c[response["overshoot"] > 100] = np.nan
+    return c
+
+
+def raises_for_large_gain(response):
+    """ISE, but raises for a batch holding an overshoot above 100 %."""
+    if np.any(response["overshoot"] > 100):
+        raise ValueError("overshoot too large to score")
+    return response["ise"]

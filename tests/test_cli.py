@@ -5,9 +5,10 @@ import subprocess
 import sys
 
 import pytest
-from conftest import PAPER
 
 from tuning.cli import main
+
+from conftest import PAPER
 
 
 def run(*args):

@@ -3,10 +3,11 @@
 import control as ct
 import numpy as np
 import pytest
-from conftest import PAPER, rel_err
 
 from tuning.config import apply_overrides, build, load, parse_override
 from tuning.errors import ConfigError
+
+from conftest import PAPER, rel_err
 
 
 def test_paper_config_names():

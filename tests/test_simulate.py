@@ -3,7 +3,6 @@
 import control as ct
 import numpy as np
 import pytest
-from conftest import rel_err
 from scipy import linalg, signal
 
 from tuning.controllers import IMC, PID
@@ -12,6 +11,8 @@ from tuning.plant import QuarterCar
 from tuning.scenario import Scenario
 from tuning.signals import constant
 from tuning.simulate import batches, simulate
+
+from conftest import rel_err
 
 S_ = ct.tf("s")
 CAR = QuarterCar()

@@ -7,7 +7,6 @@ import sys
 
 import numpy as np
 import pytest
-from conftest import PAPER
 
 from tuning.config import load
 from tuning.errors import ConfigError
@@ -16,6 +15,8 @@ from tuning.problem import Bounds, Problem
 from tuning.run import problem_from_config, run_tuner
 from tuning.testing import check_tuner, small_problem
 from tuning.tuners import TUNERS, make_tuner, ultimate_point
+
+from conftest import PAPER
 
 # the paper's GA PID (Table 3) on scenario 1, ideal derivative: ISE 8.4489e-4 m^2 s, computed
 # by this simulator and checked against python-control in test_simulate.py
@@ -99,6 +100,25 @@ def test_custom_objective_changes_what_is_optimised():
     assert c.evaluate(Kb)[0] <= c.evaluate(Ka)[0]
     d = small_problem(10)
     assert d.evaluate(Ka)[0] <= d.evaluate(Kb)[0]
+
+
+@pytest.mark.parametrize(
+    "spec,reason",
+    [
+        ("plugins_for_tests:nan_for_slow_loops", "objective returned NaN"),
+        ("plugins_for_tests:raises_for_large_gain", "objective raised ValueError"),
+    ],
+)
+def test_failing_candidates_get_a_penalty_and_a_reason(spec, reason):
+    p = small_problem(96)
+    p.objective = resolve(spec)
+    r = run_tuner(make_tuner("random", {"batch": 32}), p, 0)
+    assert r.n_evals == 96  # the run went on
+    assert r.penalties.get(reason, 0) > 0
+    assert r.n_penalised == sum(r.penalties.values())
+    reasons = r.history["reason"]
+    for cost, why in zip(r.history["cost"], reasons, strict=True):
+        assert (cost == 1e10) == bool(why)
 
 
 def test_history_and_budget_are_counted_by_the_problem():

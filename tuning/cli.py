@@ -11,6 +11,7 @@ from typing import Any
 from tuning.errors import ConfigError
 
 EXIT_BAD_INPUT = 2
+DEFAULT_TUNERS = ("ziegler-nichols", "tyreus-luyben", "random", "ga", "de", "bayes")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -57,7 +58,7 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--debug", action="store_true", help="show tracebacks")
 
     t = sub.add_parser("tune", help="tune a PID on a config's loop")
-    t.add_argument("config", help="TOML config, e.g. configs/paper.toml")
+    t.add_argument("config", nargs="?", help="TOML config, e.g. configs/paper.toml")
     t.add_argument("--tuner", help="tuner name (see tuning list) or module:Class")
     t.add_argument("--objective", help="objective name (see tuning list) or module:function")
     t.add_argument("--scenario", help="closed-loop scenario to tune on")
@@ -71,9 +72,34 @@ def _parser() -> argparse.ArgumentParser:
         metavar="KEY=VALUE",
         help="override a config value, e.g. --set tuners.ga.population=60",
     )
-    t.add_argument("--out", type=Path, metavar="DIR", help="write result.json into DIR")
+    t.add_argument(
+        "--out",
+        type=Path,
+        metavar="DIR",
+        help="checkpoint every batch and write result.json into DIR",
+    )
+    t.add_argument(
+        "--resume", type=Path, metavar="DIR", help="continue the run checkpointed in DIR"
+    )
     t.add_argument("--json", action="store_true", help="print one JSON document")
     t.add_argument("--debug", action="store_true", help="show tracebacks")
+
+    c = sub.add_parser("compare", help="compare tuners over seeds, scenarios and objectives")
+    c.add_argument("config", help="TOML config, e.g. configs/paper.toml")
+    c.add_argument(
+        "--tuners", nargs="+", metavar="NAME", help=f"default: {' '.join(DEFAULT_TUNERS)}"
+    )
+    c.add_argument("--seeds", type=int, default=5, help="seeds per tuner (default 5)")
+    c.add_argument("--budget", type=int, help="evaluations per run (default: the config's)")
+    c.add_argument("--scenario", nargs="+", metavar="NAME", help="closed-loop scenarios")
+    c.add_argument("--objective", nargs="+", metavar="NAME", help="objectives")
+    c.add_argument("--jobs", type=int, help="cells run at once (default: all cores)")
+    c.add_argument(
+        "--set", action="append", default=[], metavar="KEY=VALUE", help="override a config value"
+    )
+    c.add_argument("--out", type=Path, metavar="DIR", help="write compare.json and figures")
+    c.add_argument("--json", action="store_true", help="print one JSON document")
+    c.add_argument("--debug", action="store_true", help="show tracebacks")
 
     ls = sub.add_parser("list", help="list the tuners and objectives")
     ls.add_argument("--debug", action="store_true", help="show tracebacks")
@@ -136,32 +162,98 @@ def _result_spec(path: str):
     return ControllerSpec(f"tuned({tuner})", pid, gains, f"from {path}")
 
 
+class SignalError(Exception):
+    """Raised in the main thread by SIGTERM, so that a run can save what it has."""
+
+    def __init__(self, code: int) -> None:
+        super().__init__(f"terminated by signal, exit code {code}")
+        self.code = code
+
+
+def _on_sigterm(signum, frame) -> None:
+    raise SignalError(128 + signum)
+
+
 def _tune(args: argparse.Namespace) -> int:
+    import signal
+    import time
+
     from tuning import report
-    from tuning.config import load
+    from tuning.checkpoint import Checkpoint, replay_batches
+    from tuning.config import build, load
+    from tuning.problem import WorkerError
     from tuning.progress import ProgressBar
     from tuning.run import problem_from_config, run_tuner
     from tuning.tuners import make_tuner
 
-    cfg = load(args.config, args.set)
-    spec = cfg.tuning
-    name = args.tuner or spec.tuner
-    tuner = make_tuner(name, spec.options.get(name, {}))
+    if args.resume:
+        if args.config or args.tuner or args.objective or args.scenario or args.budget or args.set:
+            raise ConfigError(
+                "--resume DIR takes the run from DIR/run.json; give no config or tuning flags"
+            )
+        ckpt, batches = Checkpoint.open(args.resume)
+        meta = ckpt.meta
+        cfg = build(meta["config"], meta.get("source", str(args.resume)))
+        out = args.resume
+    else:
+        if not args.config:
+            raise ConfigError(
+                "tuning tune needs a CONFIG (e.g. configs/paper.toml) or --resume DIR"
+            )
+        cfg = load(args.config, args.set)
+        spec = cfg.tuning
+        name = args.tuner or spec.tuner
+        meta = {
+            "config": cfg.data,
+            "source": cfg.source,
+            "tuner": name,
+            "options": spec.options.get(name, {}),
+            "objective": args.objective if args.objective is not None else spec.objective,
+            "scenario": args.scenario or spec.scenario,
+            "budget": args.budget if args.budget is not None else spec.budget,
+            "seed": spec.seed if args.seed is None else args.seed,
+        }
+        out = args.out
+        batches = []
+    name = meta["tuner"]
+    tuner = make_tuner(name, meta["options"])
     problem = problem_from_config(
-        cfg, scenario=args.scenario, objective=args.objective, budget=args.budget, jobs=args.jobs
+        cfg,
+        scenario=meta["scenario"],
+        objective=meta["objective"],
+        budget=meta["budget"],
+        jobs=args.jobs,
     )
+    problem.replay.extend(replay_batches(batches))
+    if out is not None:
+        ckpt = ckpt if args.resume else Checkpoint.start(out, meta)
+        problem.listeners.append(ckpt.append)
     bar = ProgressBar(problem.budget)
     problem.listeners.append(bar)
-    seed = spec.seed if args.seed is None else args.seed
+    seed = meta["seed"]
+    previous = signal.signal(signal.SIGTERM, _on_sigterm)
+    t0 = time.perf_counter()
     try:
         result = run_tuner(tuner, problem, seed, config_digest=cfg.digest, name=name)
-    finally:
+    except (KeyboardInterrupt, SignalError) as exc:
         bar.close()
+        code = exc.code if isinstance(exc, SignalError) else 130
+        return _save_interrupted(
+            problem, name, seed, cfg.digest, time.perf_counter() - t0, out, code
+        )
+    except WorkerError as exc:
+        bar.close()
+        where = f"; its checkpoint is intact: tuning tune --resume {out}" if out else ""
+        print(f"tuning: error: {exc}{where}", file=sys.stderr)
+        return 1
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    bar.close()
     scenario = problem.scenario
     tuned = _result_like_spec(result, problem.structure)
     results = {tuned.name: (tuned.gains, tuned.simulate(cfg.loop, scenario))}
-    if args.out:
-        path = result.write(args.out)
+    if out is not None:
+        path = result.write(out)
         print(f"wrote {path}", file=sys.stderr)
     if args.json:
         doc = {
@@ -172,6 +264,7 @@ def _tune(args: argparse.Namespace) -> int:
             "cost": report._num(result.cost),
             "n_evals": result.n_evals,
             "n_penalised": result.n_penalised,
+            "penalties": result.penalties,
             "wall_time_s": result.wall_time_s,
             "seed": result.seed,
             "metrics": report.metrics(results[tuned.name][1]),
@@ -189,18 +282,123 @@ def _tune(args: argparse.Namespace) -> int:
         f"τD = {g.td if g.td is None else f'{g.td:.6g}'} s"
     )
     extra = "".join(f", {k} = {v:.6g}" for k, v in result.info.items())
+    pen = ", ".join(f"{k}: {v}" for k, v in result.penalties.items()) or "none"
     print(
         f"cost {result.cost:.6g} after {result.n_evals} evaluations in {result.wall_time_s:.2f} s "
-        f"({rate:,.0f}/s; {result.n_penalised} unstable candidates penalised){extra}\n"
+        f"({rate:,.0f}/s){extra}\npenalised candidates: {result.n_penalised} ({pen})\n"
     )
     print(report.closed_loop_tables(scenario, results))
     return 0
+
+
+def _save_interrupted(problem, name, seed, digest, wall, out, code) -> int:
+    """Write the best result so far and the history; say how to resume; return ``code``."""
+    import time
+
+    from tuning.run import result_from
+
+    if problem.best_K is None:
+        print("tuning: interrupted before any evaluation; nothing to save", file=sys.stderr)
+        return code
+    gains, cost = problem.best()
+    result = result_from(problem, name, gains, cost, wall, seed, digest, interrupted=True)
+    target = out or Path(f"tuning-interrupted-{time.strftime('%Y%m%d-%H%M%S')}")
+    path = result.write(target)
+    how = (
+        f"resume with: tuning tune --resume {out}"
+        if out
+        else "rerun with --out DIR to be able to resume"
+    )
+    print(
+        f"tuning: interrupted after {problem.n_evals} of {problem.budget} evaluations; "
+        f"best so far {cost:.6g} written to {path}; {how}",
+        file=sys.stderr,
+    )
+    return code
 
 
 def _result_like_spec(result, structure):
     from tuning.config import ControllerSpec
 
     return ControllerSpec(f"tuned({result.tuner})", structure, result.gains)
+
+
+def _compare(args: argparse.Namespace) -> int:
+    from tuning import compare, report
+    from tuning.config import load
+    from tuning.run import default_jobs
+
+    cfg = load(args.config, args.set)
+    spec = cfg.tuning
+    tuners = args.tuners or list(DEFAULT_TUNERS)
+    scenarios = args.scenario or [spec.scenario]
+    objectives = args.objective or [spec.objective]
+    if any(not isinstance(o, str) for o in objectives):
+        raise ConfigError("compare takes objectives by name; give --objective NAME ...")
+    budget = args.budget if args.budget is not None else spec.budget
+    if budget < 1:
+        raise ConfigError(f"budget must be an integer >= 1 (got {budget})")
+    jobs = args.jobs or spec.jobs or default_jobs()
+    if jobs < 1:
+        raise ConfigError(f"jobs must be an integer >= 1 (got {jobs})")
+    cells = compare.plan(tuners, args.seeds, scenarios, objectives)
+    tty = sys.stderr.isatty()
+
+    def progress(done: int, total: int) -> None:
+        if tty:
+            sys.stderr.write(f"\r{done}/{total} runs")
+            sys.stderr.flush()
+
+    records = compare.run(cfg.data, cells, budget, jobs, progress)
+    if tty:
+        sys.stderr.write("\n")
+    summary = compare.summarise(records)
+    doc = {"budget": budget, "seeds": args.seeds, "config_digest": cfg.digest, "summary": summary}
+    if args.out:
+        args.out.mkdir(parents=True, exist_ok=True)
+        full = dict(doc, cells=records)
+        (args.out / "compare.json").write_text(json.dumps(full, indent=1))
+        files = report.plot_convergence(args.out, records)
+        for g in summary:
+            results = _best_controllers(cfg, g, trajectories=True)
+            names = list(results)
+            files += report.plot_closed_loop(
+                args.out / f"responses-{g['scenario']}-{g['objective']}",
+                cfg.scenario(g["scenario"]),
+                [names],
+                results,
+            )
+        for f in [args.out / "compare.json", *files]:
+            print(f"wrote {f}", file=sys.stderr)
+    if args.json:
+        print(json.dumps(doc, indent=2))
+        return 0
+    print(report.compare_tables(summary))
+    for g in summary:
+        results = _best_controllers(cfg, g, trajectories=False)
+        for n, c in cfg.controllers.items():
+            results[n] = (c.gains, c.simulate(cfg.loop, cfg.scenario(g["scenario"])))
+        print(f"best controller of each tuner ({g['objective']}) beside the config's controllers:")
+        print(report.closed_loop_tables(cfg.scenario(g["scenario"]), results))
+    return 0
+
+
+def _best_controllers(cfg, group, trajectories: bool):
+    from tuning.config import ControllerSpec
+    from tuning.controllers import PID, Gains
+
+    scenario = cfg.scenario(group["scenario"])
+    results = {}
+    for name, r in group["tuners"].items():
+        g = r["best_gains"]
+        st = r["structure"]
+        spec = ControllerSpec(
+            f"tuned({name})",
+            PID(st.get("derivative", "error"), st.get("filter_n")),
+            Gains(g["kc"], g["ti"], g["td"]),
+        )
+        results[spec.name] = (spec.gains, spec.simulate(cfg.loop, scenario, trajectories))
+    return results
 
 
 def _list(args: argparse.Namespace) -> int:
@@ -227,7 +425,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return EXIT_BAD_INPUT
     try:
-        return {"simulate": _simulate, "tune": _tune, "list": _list}[args.command](args)
+        commands = {"simulate": _simulate, "tune": _tune, "compare": _compare, "list": _list}
+        return commands[args.command](args)
     except ConfigError as exc:
         if debug:
             raise

@@ -7,9 +7,13 @@ budget. ``evaluate(K)`` scores a whole batch of candidate gains by simulating th
 
 from __future__ import annotations
 
+import time
+import warnings
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
+from joblib.externals.loky.process_executor import TerminatedWorkerError
 from numpy.typing import NDArray
 
 from tuning.controllers import PID, Gains
@@ -23,6 +27,10 @@ Array = NDArray[np.float64]
 
 #: the finite cost given to an unstable or non-finite candidate
 PENALTY = 1e10
+
+
+class WorkerError(RuntimeError):
+    """A worker process died twice on the same batch: the run stops, its checkpoint intact."""
 
 
 @dataclass(frozen=True)
@@ -118,6 +126,8 @@ class History:
     cost: list[Array] = field(default_factory=list)
     batch: list[Array] = field(default_factory=list)
     penalised: list[Array] = field(default_factory=list)
+    time: list[Array] = field(default_factory=list)
+    reason: list[list[str]] = field(default_factory=list)
 
     def arrays(self) -> tuple[Array, Array, NDArray[np.int64], NDArray[np.bool_]]:
         """``(K, cost, batch, penalised)`` as arrays over all evaluations, in order."""
@@ -129,6 +139,14 @@ class History:
             np.concatenate(self.batch),
             np.concatenate(self.penalised),
         )
+
+    def reasons(self) -> list[str]:
+        """Why each evaluation was penalised ("" where it was not)."""
+        return [r for batch in self.reason for r in batch]
+
+    def times(self) -> Array:
+        """Wall time (s since the first evaluation began) at which each evaluation's batch ended."""
+        return np.concatenate(self.time) if self.time else np.zeros(0)
 
 
 class Problem:
@@ -186,6 +204,9 @@ class Problem:
         self.best_K: Array | None = None
         self.n_out_of_bounds = 0
         self.info: dict[str, float] = {}
+        self.t0: float | None = None
+        self.replay: deque[tuple[Array, Array, Array, list[str]]] = deque()
+        self.replaying = False
         self.listeners: list = []
 
     @property
@@ -212,36 +233,30 @@ class Problem:
         n = min(K.shape[0], self.remaining)
         if n <= 0:
             return costs
+        if self.t0 is None:
+            self.t0 = time.perf_counter()
         Kb = K[:n].copy()
         self.n_out_of_bounds += int(np.sum(~self.bounds.contains(Kb)))
-        resp = simulate(
-            self.loop,
-            self.scenario,
-            self.structure,
-            Kb,
-            trajectories=self.objective.trajectories,
-            n_jobs=self.n_jobs,
-            min_chunk=self.min_chunk,
-        )
-        c = np.asarray(self.objective(resp), dtype=float)
-        if c.shape != (n,):
-            raise ConfigError(
-                f"objective {self.objective.name!r} returned shape {c.shape} for a batch of {n}; "
-                f"it must return one cost per candidate, shape ({n},)"
-            )
-        stable = resp.stable
-        if np.any(np.isnan(c) & stable):
-            raise ConfigError(
-                f"objective {self.objective.name!r} returned NaN for a stable candidate "
-                f"(gains {Kb[np.isnan(c) & stable][0].tolist()}); it must return finite costs"
-            )
-        bad = ~stable | ~np.isfinite(c)
-        c = np.where(bad, PENALTY, np.minimum(c, PENALTY))
+        self.replaying = bool(self.replay)
+        if self.replaying:
+            Kr, c, bad, why = self.replay.popleft()
+            if Kr.shape != Kb.shape or not np.array_equal(Kr, Kb):
+                raise ConfigError(
+                    f"--resume: the run left its checkpoint at batch {self.n_batches} (other "
+                    "candidates than recorded: the config, the code or a package changed); "
+                    "start a new run"
+                )
+        else:
+            c, why = self._costs(self._simulate(Kb), Kb)
+            bad = np.array([bool(w) for w in why])
+            c = np.where(bad, PENALTY, np.minimum(c, PENALTY))
         costs[:n] = c
         self.history.K.append(Kb)
         self.history.cost.append(c)
         self.history.batch.append(np.full(n, self.n_batches))
         self.history.penalised.append(bad)
+        self.history.reason.append(why)
+        self.history.time.append(np.full(n, time.perf_counter() - self.t0))
         self.n_evals += n
         self.n_batches += 1
         i = int(np.argmin(c))
@@ -251,6 +266,77 @@ class Problem:
         for listener in self.listeners:
             listener(self)
         return costs
+
+    def _simulate(self, K: Array):
+        """Simulate a batch; a batch whose worker process died is retried once."""
+        for attempt in (1, 2):
+            try:
+                return simulate(
+                    self.loop,
+                    self.scenario,
+                    self.structure,
+                    K,
+                    trajectories=self.objective.trajectories,
+                    n_jobs=self.n_jobs,
+                    min_chunk=self.min_chunk,
+                )
+            except TerminatedWorkerError as exc:
+                if attempt == 2:
+                    raise WorkerError(
+                        f"a worker process died twice while scoring batch {self.n_batches} "
+                        f"({K.shape[0]} candidates): {str(exc).splitlines()[0]}"
+                    ) from exc
+                warnings.warn(
+                    f"a worker process died while scoring batch {self.n_batches}; retrying it",
+                    stacklevel=2,
+                )
+        raise AssertionError("unreachable")
+
+    def _costs(self, resp, K: Array) -> tuple[Array, list[str]]:
+        """The objective's costs for a simulated batch, and why a candidate is penalised.
+
+        An unstable loop, a non-finite cost, or an objective that raises for a candidate
+        (found by scoring the batch's candidates one by one) is penalised with its reason;
+        an objective that returns the wrong shape, or fails on every candidate of the first
+        batch, is a ConfigError (a bug in the objective, not in the candidates).
+        """
+        n = resp.size
+        name = self.objective.name
+        why = ["" if s else "unstable loop" for s in resp.stable]
+        try:
+            c = np.asarray(self.objective(resp), dtype=float)
+        except Exception:
+            c = np.full(n, np.nan)
+            for i in range(n):
+                try:
+                    c[i] = np.asarray(self.objective(resp.subset(np.array([i]))), dtype=float)[0]
+                except Exception as exc:
+                    why[i] = why[i] or f"objective raised {type(exc).__name__}: {exc}"
+        if c.shape != (n,):
+            raise ConfigError(
+                f"objective {name!r} returned shape {c.shape} for a batch of {n}; "
+                f"it must return one cost per candidate, shape ({n},)"
+            )
+        for i in np.flatnonzero(~np.isfinite(c)):
+            if not why[i]:
+                why[i] = "objective returned NaN" if np.isnan(c[i]) else "objective returned inf"
+        failed = [w for w, s in zip(why, resp.stable, strict=True) if w and s]
+        if self.n_batches == 0 and failed and len(failed) == int(resp.stable.sum()):
+            raise ConfigError(
+                f"objective {name!r} failed on every stable candidate of the first batch "
+                f"({failed[0]}, e.g. for gains {K[int(np.flatnonzero(resp.stable)[0])].tolist()}); "
+                "it must return a finite cost per candidate"
+            )
+        return c, why
+
+    def penalties(self) -> dict[str, int]:
+        """How many candidates were penalised, by reason."""
+        out: dict[str, int] = {}
+        for r in self.history.reasons():
+            if r:
+                key = r if not r.startswith("objective raised") else r.split(":")[0]
+                out[key] = out.get(key, 0) + 1
+        return out
 
     def best(self) -> tuple[Gains, float]:
         """The best gains evaluated so far and their cost."""

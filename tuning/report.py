@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import math
+import warnings
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from tuning.controllers import Gains
+from tuning.problem import PENALTY
 from tuning.scenario import Scenario
 from tuning.simulate import Response
 
@@ -222,3 +224,122 @@ def plot_open_loop(directory: Path, scenario: Scenario, resp: Response) -> list[
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return [path]
+
+
+def compare_tables(summary: list[dict[str, Any]]) -> str:
+    """One text table per scenario × objective of a comparison (see `tuning.compare`)."""
+    out = []
+    for g in summary:
+        rows = []
+        for name, r in g["tuners"].items():
+            gains = r["best_gains"]
+            rows.append(
+                [
+                    name,
+                    str(r["seeds"]),
+                    _fmt(r["cost_median"], ".5g"),
+                    f"{_fmt(r['cost_q25'], '.4g')}–{_fmt(r['cost_q75'], '.4g')}",
+                    f"{gains['kc']:,.0f}",
+                    _fmt(gains["ti"], ".4g") if gains["ti"] else "-",
+                    _fmt(gains["td"], ".4g") if gains["td"] else "-",
+                    r["reached_1pct"],
+                    _fmt(r["evals_to_1pct_median"], ",.0f"),
+                    _fmt(r["time_to_1pct_s_median"], ".2f"),
+                    _fmt(r["n_evals_median"], ",.0f"),
+                    _fmt(r["wall_time_s_median"], ".2f"),
+                ]
+            )
+        head = (
+            f"scenario {g['scenario']}, objective {g['objective']}: best cost of any tuner "
+            f"{_fmt(g['best_cost'], '.6g')}"
+        )
+        table = _table(
+            [
+                "tuner",
+                "seeds",
+                "cost median",
+                "IQR",
+                "best Kc",
+                "τI s",
+                "τD s",
+                "≤1% seeds",
+                "evals to 1%",
+                "s to 1%",
+                "evals",
+                "wall s",
+            ],
+            rows,
+        )
+        out.append(f"{head}\n\n{table}\n")
+    return "\n".join(out)
+
+
+def _unpenalised(x: np.ndarray) -> np.ndarray:
+    """NaN where a value is the penalty of unstable candidates (kept off the plots' scale)."""
+    return np.where(x >= PENALTY, np.nan, x)
+
+
+def plot_convergence(directory: Path, records: list[dict[str, Any]]) -> list[Path]:
+    """Best cost so far against evaluations and against wall time, median and IQR over seeds."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from tuning.compare import running_min
+
+    directory.mkdir(parents=True, exist_ok=True)
+    written = []
+    keys = dict.fromkeys((r["scenario"], r["objective"]) for r in records)
+    for sc, obj in keys:
+        recs = [r for r in records if r["scenario"] == sc and r["objective"] == obj]
+        fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(12, 4.5))
+        for k, tuner in enumerate(dict.fromkeys(r["tuner"] for r in recs)):
+            color = f"C{k % 10}"
+            rs = [r for r in recs if r["tuner"] == tuner]
+            n = max(len(r["trace_cost"]) for r in rs)
+            if n == 1:  # a rule: one evaluation, drawn as a level
+                c = rs[0]["trace_cost"][0]
+                if c is not None and c < PENALTY:
+                    ax1.axhline(c, ls="--", lw=1.0, color=color, label=f"{tuner} (1 evaluation)")
+                    ax2.axhline(c, ls="--", lw=1.0, color=color)
+                continue
+            mins = np.full((len(rs), n), np.nan)
+            for i, r in enumerate(rs):
+                rm = _unpenalised(running_min(r["trace_cost"]))
+                mins[i, : rm.size] = rm
+                mins[i, rm.size :] = rm[-1] if rm.size else np.nan
+            x = np.arange(1, n + 1)
+            med = np.nanmedian(mins, axis=0)
+            ax1.plot(x, med, label=tuner, lw=1.3, drawstyle="steps-post", color=color)
+            if len(rs) > 1:
+                lo, hi = np.nanpercentile(mins, [25, 75], axis=0)
+                ax1.fill_between(x, lo, hi, color=color, alpha=0.2, step="post")
+            tmax = max((r["trace_time"][-1] for r in rs if r["trace_time"]), default=1.0)
+            grid = np.linspace(0, tmax, 200)
+            on_grid = np.full((len(rs), grid.size), np.nan)
+            for i, r in enumerate(rs):
+                rm = _unpenalised(running_min(r["trace_cost"]))
+                t = np.asarray(r["trace_time"], dtype=float)
+                if rm.size:
+                    idx = np.searchsorted(t, grid, side="right") - 1
+                    on_grid[i] = np.where(idx >= 0, rm[np.clip(idx, 0, None)], np.nan)
+            with warnings.catch_warnings():  # before a run's first evaluation: all NaN
+                warnings.simplefilter("ignore", RuntimeWarning)
+                ax2.plot(grid, np.nanmedian(on_grid, axis=0), color=color, lw=1.3)
+                if len(rs) > 1:
+                    lo, hi = np.nanpercentile(on_grid, [25, 75], axis=0)
+                    ax2.fill_between(grid, lo, hi, color=color, alpha=0.2)
+        for ax, xl in ((ax1, "evaluations"), (ax2, "wall time, s")):
+            ax.set_yscale("log")
+            ax.set_xlabel(xl)
+            ax.set_ylabel(f"best {obj} so far")
+            ax.grid(alpha=0.3)
+        ax1.legend(fontsize=8)
+        fig.suptitle(f"scenario {sc}, objective {obj}: median and interquartile range over seeds")
+        fig.tight_layout()
+        path = directory / f"convergence-{sc}-{obj}.png"
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        written.append(path)
+    return written

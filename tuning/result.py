@@ -51,9 +51,13 @@ class Result:
     structure : dict
         ``derivative`` and ``filter_n`` of the tuned PID.
     n_penalised : int
-        Candidates that got the finite penalty (unstable loops).
+        Candidates that got the finite penalty.
+    penalties : dict
+        Their count by reason ("unstable loop", "objective returned NaN", ...).
     config_digest : str
         SHA-256 of the config (after overrides).
+    interrupted : bool
+        True for the best-so-far result of a run stopped by a signal.
     versions : dict
     """
 
@@ -69,7 +73,9 @@ class Result:
     info: dict[str, float] = field(default_factory=dict)
     structure: dict[str, Any] = field(default_factory=dict)
     n_penalised: int = 0
+    penalties: dict[str, int] = field(default_factory=dict)
     config_digest: str = ""
+    interrupted: bool = False
     versions: dict[str, str] = field(default_factory=package_versions, repr=False)
 
     def to_dict(self) -> dict[str, Any]:

@@ -33,30 +33,47 @@ def run_tuner(
             f"tuner {name or getattr(tuner, 'name', '?')!r} returned {type(gains).__name__}, "
             "not tuning.Gains"
         )
-    K, cost, batch, pen = problem.history.arrays()
     row = gains.as_row()
+    K, cost, _, _ = problem.history.arrays()
     match = np.flatnonzero(np.all(K == row, axis=1)) if K.size else np.zeros(0, dtype=int)
     if match.size:
         c = float(cost[match[0]])
     elif not problem.exhausted:
         c = float(problem.evaluate(row[None])[0])
-        K, cost, batch, pen = problem.history.arrays()
     else:
         c = float("nan")  # the tuner returned gains it never scored and the budget is spent
+    name = name or getattr(tuner, "name", type(tuner).__name__)
+    return result_from(problem, name, gains, c, wall, int(seed), config_digest)
+
+
+def result_from(
+    problem: Problem,
+    tuner: str,
+    gains: Gains,
+    cost: float,
+    wall: float,
+    seed: int,
+    config_digest: str = "",
+    interrupted: bool = False,
+) -> Result:
+    """A `Result` from the Problem's own counts and history."""
+    K, costs, batch, pen = problem.history.arrays()
     return Result(
-        tuner=name or getattr(tuner, "name", type(tuner).__name__),
+        tuner=tuner,
         objective=problem.objective.name,
         scenario=problem.scenario.name,
         gains=gains,
-        cost=c,
+        cost=cost,
         n_evals=problem.n_evals,
         wall_time_s=wall,
-        seed=int(seed),
+        seed=seed,
         history={
+            "time": problem.history.times().tolist(),
             "K": K.tolist(),
-            "cost": cost.tolist(),
+            "cost": costs.tolist(),
             "batch": batch.tolist(),
             "penalised": pen.tolist(),
+            "reason": problem.history.reasons(),
         },
         info=dict(problem.info),
         structure={
@@ -64,7 +81,9 @@ def run_tuner(
             "filter_n": problem.structure.filter_n,
         },
         n_penalised=int(pen.sum()),
+        penalties=problem.penalties(),
         config_digest=config_digest,
+        interrupted=interrupted,
     )
 
 

@@ -80,6 +80,19 @@ class Response:
         """The criterion ``name`` for all candidates."""
         return self.criteria[name]
 
+    def subset(self, idx: Array) -> Response:
+        """The response of the candidates ``idx`` only."""
+        return Response(
+            t=self.t,
+            r=self.r,
+            road=self.road,
+            stable=self.stable[idx],
+            criteria={k: v[idx] for k, v in self.criteria.items()},
+            y=None if self.y is None else self.y[idx],
+            u=None if self.u is None else self.u[idx],
+            force=self.force,
+        )
+
 
 def discretise(batch: Batch, dt: float) -> tuple[Array, Array]:
     """Exact zero-order-hold discretisation of a batch: ``Φ = e^{A dt}``, ``Γ = ∫ e^{Aτ} dτ B``.

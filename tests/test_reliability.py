@@ -1,0 +1,208 @@
+"""Interrupted and resumed runs, killed workers: done for real, with subprocesses."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from conftest import PAPER
+
+ENV = dict(os.environ, PYTHONPATH=str(Path(__file__).parent))
+
+
+def tune(*args, **kw):
+    return subprocess.Popen(
+        [sys.executable, "-m", "tuning.cli", "tune", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=ENV,
+        **kw,
+    )
+
+
+def wait_lines(path: Path, n: int, proc, timeout=120.0):
+    t0 = time.time()
+    while time.time() - t0 < timeout:
+        if path.exists() and path.read_text().count("\n") >= n:
+            return
+        if proc.poll() is not None:
+            raise AssertionError(f"run ended before {n} batches: {proc.stderr.read()}")
+        time.sleep(0.05)
+    raise AssertionError("timeout")
+
+
+# a 60 s scenario keeps each batch short; the budget makes the run long enough to be killed
+COMMON = ["--set", "scenarios.1.horizon=60.0", "--seed", "5", "--jobs", "1", "--json"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "tuner,budget,opts",
+    [
+        ("ga", 4000, []),
+        ("de", 3000, ["--set", "tuners.de.popsize=5"]),
+        ("random", 3000, ["--set", "tuners.random.batch=50"]),
+    ],
+)
+def test_kill_9_and_resume_equals_uninterrupted(tmp_path, tuner, budget, opts):
+    # reference: the same run, uninterrupted
+    ref = tune(
+        str(PAPER),
+        "--tuner",
+        tuner,
+        "--budget",
+        str(budget),
+        *COMMON,
+        *opts,
+        "--out",
+        str(tmp_path / "ref"),
+    )
+    out_ref, err = ref.communicate(timeout=600)
+    assert ref.returncode == 0, err
+    # the run to kill: SIGKILL after 10 batches are on disk
+    p = tune(
+        str(PAPER),
+        "--tuner",
+        tuner,
+        "--budget",
+        str(budget),
+        *COMMON,
+        *opts,
+        "--out",
+        str(tmp_path / "run"),
+    )
+    wait_lines(tmp_path / "run" / "history.jsonl", 10, p)
+    p.send_signal(signal.SIGKILL)
+    p.wait(timeout=60)
+    assert not (tmp_path / "run" / "result.json").exists()
+    done = (tmp_path / "run" / "history.jsonl").read_text().count("\n")
+    r = subprocess.run(
+        [sys.executable, "-m", "tuning.cli", "tune", "--resume", str(tmp_path / "run"), "--json"],
+        capture_output=True,
+        text=True,
+        env=ENV,
+        timeout=600,
+    )
+    assert r.returncode == 0, r.stderr
+    a, b = json.loads(out_ref), json.loads(r.stdout)
+    assert b["n_evals"] == a["n_evals"] <= budget
+    assert b["gains"] == a["gains"] and b["cost"] == a["cost"]
+    # the history on disk is the whole run's, and holds the killed run's batches unchanged
+    full = (tmp_path / "run" / "history.jsonl").read_text().splitlines()
+    ref_lines = (tmp_path / "ref" / "history.jsonl").read_text().splitlines()
+    strip = [json.loads(x) for x in full]
+    for x in strip:
+        x.pop("time")
+    ref_strip = [json.loads(x) for x in ref_lines]
+    for x in ref_strip:
+        x.pop("time")
+    assert strip == ref_strip and done >= 10
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig,code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_signal_saves_best_so_far_and_says_how_to_resume(tmp_path, sig, code):
+    p = tune(str(PAPER), "--tuner", "ga", "--budget", "20000", *COMMON, "--out", str(tmp_path))
+    wait_lines(tmp_path / "history.jsonl", 5, p)
+    p.send_signal(sig)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == code, err
+    assert f"tuning tune --resume {tmp_path}" in err and "Traceback" not in err
+    saved = json.loads((tmp_path / "result.json").read_text())
+    assert saved["interrupted"] is True and 0 < saved["n_evals"] < 20000
+    assert saved["cost"] == min(saved["history"]["cost"])
+
+
+def test_torn_last_line_is_ignored(tmp_path):
+    # a crash in the middle of a write leaves half a line: resume drops it (the batch in flight)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "tuning.cli",
+            "tune",
+            str(PAPER),
+            "--tuner",
+            "random",
+            "--budget",
+            "64",
+            "--set",
+            "tuners.random.batch=16",
+            *COMMON,
+            "--out",
+            str(tmp_path),
+        ],
+        capture_output=True,
+        text=True,
+        env=ENV,
+        timeout=300,
+    )
+    assert r.returncode == 0, r.stderr
+    ref = json.loads(r.stdout)
+    hist = tmp_path / "history.jsonl"
+    lines = hist.read_text().splitlines(keepends=True)
+    hist.write_text("".join(lines[:2]) + lines[2][: len(lines[2]) // 2])
+    r = subprocess.run(
+        [sys.executable, "-m", "tuning.cli", "tune", "--resume", str(tmp_path), "--json"],
+        capture_output=True,
+        text=True,
+        env=ENV,
+        timeout=300,
+    )
+    assert r.returncode == 0, r.stderr
+    b = json.loads(r.stdout)
+    assert b["gains"] == ref["gains"] and b["cost"] == ref["cost"] and b["n_evals"] == 64
+
+
+def test_resume_of_a_changed_run_is_refused(tmp_path):
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "tuning.cli",
+            "tune",
+            str(PAPER),
+            "--tuner",
+            "random",
+            "--budget",
+            "32",
+            "--set",
+            "tuners.random.batch=16",
+            *COMMON,
+            "--out",
+            str(tmp_path),
+        ],
+        capture_output=True,
+        text=True,
+        env=ENV,
+        timeout=300,
+    )
+    assert r.returncode == 0
+    meta = json.loads((tmp_path / "run.json").read_text())
+    meta["seed"] = 6  # another seed draws other candidates than the history holds
+    (tmp_path / "run.json").write_text(json.dumps(meta))
+    r = subprocess.run(
+        [sys.executable, "-m", "tuning.cli", "tune", "--resume", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        env=ENV,
+        timeout=300,
+    )
+    assert r.returncode == 2 and "left its checkpoint at batch 0" in r.stderr
+
+
+def test_resume_without_checkpoint(tmp_path):
+    r = subprocess.run(
+        [sys.executable, "-m", "tuning.cli", "tune", "--resume", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        env=ENV,
+        timeout=120,
+    )
+    assert r.returncode == 2 and "no run.json there" in r.stderr

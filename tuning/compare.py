@@ -1,0 +1,165 @@
+"""Compare tuners: every tuner × seed × scenario × objective at one evaluation budget.
+
+Cells run in parallel across worker processes (joblib), each cell on one core; a cell is a
+whole tuning run whose history (cost and wall time of every evaluation) is kept, so that the
+summary can say how fast each tuner came within 1 % of the best cost any tuner found.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from joblib import Parallel, delayed
+
+from tuning.config import build
+from tuning.errors import ConfigError
+from tuning.objectives import resolve as resolve_objective
+from tuning.run import problem_from_config, run_tuner
+from tuning.tuners import make_tuner
+
+#: tuners whose result does not depend on the seed: one cell is enough
+DETERMINISTIC = ("ziegler-nichols", "tyreus-luyben")
+WITHIN = 0.01  # "within 1 % of the best cost found by any tuner"
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One tuning run of a comparison."""
+
+    tuner: str
+    seed: int
+    scenario: str
+    objective: str
+
+
+def objective_label(spec: str | dict[str, Any]) -> str:
+    """A short name for an objective spec (its name, or ``name`` of its table)."""
+    return spec if isinstance(spec, str) else str(spec.get("name", "objective"))
+
+
+def plan(
+    tuners: Iterable[str], seeds: int, scenarios: Iterable[str], objectives: Iterable[str]
+) -> list[Cell]:
+    """The cells of a comparison; a deterministic rule gets one seed."""
+    if isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 1:
+        raise ConfigError(f"seeds must be an integer >= 1 (got {seeds!r})")
+    cells = []
+    for sc in scenarios:
+        for obj in objectives:
+            for t in tuners:
+                for seed in range(1 if t in DETERMINISTIC else seeds):
+                    cells.append(Cell(t, seed, sc, obj))
+    return cells
+
+
+def run_cell(data: dict[str, Any], cell: Cell, budget: int) -> dict[str, Any]:
+    """Run one cell in this process (one core) and return a JSON-safe record."""
+    cfg = build(data)
+    problem = problem_from_config(
+        cfg, scenario=cell.scenario, objective=cell.objective, budget=budget, jobs=1
+    )
+    tuner = make_tuner(cell.tuner, cfg.tuning.options.get(cell.tuner, {}))
+    r = run_tuner(tuner, problem, cell.seed, config_digest=cfg.digest, name=cell.tuner)
+    d = r.to_dict()
+    return {
+        "tuner": cell.tuner,
+        "seed": cell.seed,
+        "scenario": cell.scenario,
+        "objective": cell.objective,
+        "gains": d["gains"],
+        "cost": d["cost"],
+        "n_evals": r.n_evals,
+        "n_penalised": r.n_penalised,
+        "wall_time_s": r.wall_time_s,
+        "trace_cost": d["history"]["cost"],
+        "trace_time": d["history"]["time"],
+        "info": d["info"],
+        "structure": d["structure"],
+    }
+
+
+def run(
+    data: dict[str, Any],
+    cells: list[Cell],
+    budget: int,
+    jobs: int,
+    on_done: Callable[[int, int], None] | None = None,
+) -> list[dict[str, Any]]:
+    """Run every cell, ``jobs`` at a time; records come back in the order of ``cells``."""
+    cfg = build(data)  # fail fast, in this process, on a bad config, objective or tuner
+    for c in {c.objective for c in cells}:
+        resolve_objective(c)
+    for t in {c.tuner for c in cells}:
+        make_tuner(t, cfg.tuning.options.get(t, {}))
+    for s in {c.scenario for c in cells}:
+        cfg.scenario(s)
+    out: list[dict[str, Any] | None] = [None] * len(cells)
+    tasks = (delayed(_indexed)(i, data, c, budget) for i, c in enumerate(cells))
+    done = 0
+    if jobs == 1:
+        results: Iterable[tuple[int, dict[str, Any]]] = (
+            _indexed(i, data, c, budget) for i, c in enumerate(cells)
+        )
+    else:
+        results = Parallel(n_jobs=jobs, return_as="generator_unordered")(tasks)
+    for i, rec in results:
+        out[i] = rec
+        done += 1
+        if on_done:
+            on_done(done, len(cells))
+    return out  # type: ignore[return-value]
+
+
+def _indexed(i: int, data: dict[str, Any], cell: Cell, budget: int) -> tuple[int, dict[str, Any]]:
+    return i, run_cell(data, cell, budget)
+
+
+def running_min(costs: list[float | None]) -> np.ndarray:
+    """Best cost so far after each evaluation (None, a non-finite cost, counts as +inf)."""
+    c = np.array([np.inf if v is None else v for v in costs], dtype=float)
+    return np.minimum.accumulate(c) if c.size else c
+
+
+def summarise(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Per scenario × objective × tuner: cost median and spread, best gains, time to 1 %."""
+    groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
+    for rec in records:
+        groups.setdefault((rec["scenario"], rec["objective"]), []).append(rec)
+    out = []
+    for (sc, obj), recs in groups.items():
+        finite = [r["cost"] for r in recs if r["cost"] is not None]
+        best_any = min(finite) if finite else None
+        target = None if best_any is None else best_any * (1 + WITHIN)
+        rows = {}
+        for tuner in dict.fromkeys(r["tuner"] for r in recs):
+            rs = [r for r in recs if r["tuner"] == tuner]
+            costs = np.array([np.inf if r["cost"] is None else r["cost"] for r in rs])
+            best = rs[int(np.argmin(costs))]
+            evals_to, time_to = [], []
+            for r in rs:
+                rm = running_min(r["trace_cost"])
+                hit = np.flatnonzero(rm <= target) if target is not None else np.zeros(0, int)
+                if hit.size:
+                    evals_to.append(int(hit[0]) + 1)
+                    time_to.append(float(r["trace_time"][hit[0]]))
+            rows[tuner] = {
+                "seeds": len(rs),
+                "cost_median": float(np.median(costs)),
+                "cost_q25": float(np.percentile(costs, 25)),
+                "cost_q75": float(np.percentile(costs, 75)),
+                "cost_min": float(costs.min()),
+                "cost_max": float(costs.max()),
+                "best_gains": best["gains"],
+                "best_seed": best["seed"],
+                "structure": best["structure"],
+                "n_evals_median": float(np.median([r["n_evals"] for r in rs])),
+                "wall_time_s_median": float(np.median([r["wall_time_s"] for r in rs])),
+                "reached_1pct": f"{len(evals_to)}/{len(rs)}",
+                "evals_to_1pct_median": float(np.median(evals_to)) if evals_to else None,
+                "time_to_1pct_s_median": float(np.median(time_to)) if time_to else None,
+            }
+        out.append({"scenario": sc, "objective": obj, "best_cost": best_any, "tuners": rows})
+    return out
