@@ -206,3 +206,68 @@ def test_resume_without_checkpoint(tmp_path):
         timeout=120,
     )
     assert r.returncode == 2 and "no run.json there" in r.stderr
+
+
+@pytest.mark.slow
+def test_bayes_resumes_from_its_sqlite_study(tmp_path):
+    import optuna
+
+    p = tune(
+        str(PAPER),
+        "--tuner",
+        "bayes",
+        "--budget",
+        "400",
+        *COMMON,
+        "--set",
+        "tuners.bayes.batch=4",
+        "--out",
+        str(tmp_path),
+    )
+    wait_lines(tmp_path / "history.jsonl", 20, p)
+    p.send_signal(signal.SIGKILL)
+    p.wait(timeout=60)
+    done = (tmp_path / "history.jsonl").read_text().count("\n")
+    r = subprocess.run(
+        [sys.executable, "-m", "tuning.cli", "tune", "--resume", str(tmp_path), "--json"],
+        capture_output=True,
+        text=True,
+        env=ENV,
+        timeout=600,
+    )
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["n_evals"] == 400
+    study = optuna.load_study(study_name="tuning", storage=f"sqlite:///{tmp_path / 'study.db'}")
+    complete = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
+    assert len(complete) == 400 and done < 100
+    assert all(t.state != optuna.trial.TrialState.RUNNING for t in study.trials)
+
+
+@pytest.mark.slow
+def test_two_processes_share_one_sqlite_study(tmp_path):
+    import optuna
+
+    url = f"sqlite:///{tmp_path / 'shared.db'}"
+    procs = [
+        tune(
+            str(PAPER),
+            "--tuner",
+            "bayes",
+            "--budget",
+            "60",
+            *COMMON[:-1],
+            "--seed",
+            str(s),
+            "--set",
+            f"tuners.bayes.storage='{url}'",
+            "--set",
+            "tuners.bayes.batch=4",
+        )
+        for s in (1, 2)
+    ]
+    for q in procs:
+        _, err = q.communicate(timeout=600)
+        assert q.returncode == 0, err
+    study = optuna.load_study(study_name="tuning", storage=url)
+    complete = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
+    assert len(complete) == 120

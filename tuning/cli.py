@@ -215,6 +215,12 @@ def _tune(args: argparse.Namespace) -> int:
         }
         out = args.out
         batches = []
+        if name == "bayes" and out is not None and "storage" not in meta["options"]:
+            # the study lives in DIR: Optuna's tools can read it, and --resume continues it
+            meta["options"] = dict(
+                meta["options"], storage=f"sqlite:///{(out / 'study.db').resolve()}"
+            )
+            (out / "study.db").unlink(missing_ok=True)
     name = meta["tuner"]
     tuner = make_tuner(name, meta["options"])
     problem = problem_from_config(
@@ -224,7 +230,10 @@ def _tune(args: argparse.Namespace) -> int:
         budget=meta["budget"],
         jobs=args.jobs,
     )
-    problem.replay.extend(replay_batches(batches))
+    if getattr(tuner, "resumes_from_storage", False):
+        problem.preload(replay_batches(batches))
+    else:
+        problem.replay.extend(replay_batches(batches))
     if out is not None:
         ckpt = ckpt if args.resume else Checkpoint.start(out, meta)
         problem.listeners.append(ckpt.append)

@@ -41,7 +41,10 @@ class Bayes:
         Initial step of the refinement, relative to each parameter's (log-)range.
     storage : str or None
         Optuna storage URL, e.g. ``"sqlite:///out/study.db"``: the study can then be inspected
-        with Optuna's own tools and resumed. None keeps it in memory.
+        with Optuna's own tools, resumed, and shared by several processes. None keeps it in
+        memory (``tuning tune --out DIR`` then uses ``sqlite:///DIR/study.db``). A resumed
+        run settles the trials its interrupted run left running; do not resume a run whose
+        study another process is still working on.
     study_name : str
         Name of the study in the storage.
     """
@@ -53,6 +56,11 @@ class Bayes:
     sigma0: float = 0.05
     storage: str | None = None
     study_name: str = "tuning"
+
+    @property
+    def resumes_from_storage(self) -> bool:
+        """A resumed run continues the study in its storage instead of replaying it."""
+        return self.storage is not None
 
     def __post_init__(self) -> None:
         if self.sampler not in SAMPLERS:
@@ -112,7 +120,21 @@ class Bayes:
             )
         except Exception as exc:
             raise ConfigError(f"bayes: cannot open storage {self.storage!r}: {exc}") from exc
-        n_global = problem.n_evals + max(1, int(round((1.0 - self.refine) * problem.remaining)))
+        if problem.resuming:
+            # trials asked by the interrupted run but never told: told their recorded cost
+            # where the checkpoint holds them (killed between scoring and telling), else
+            # failed (killed while scoring: the batch in flight)
+            from optuna.trial import TrialState
+
+            K, cost, _, _ = problem.history.arrays()
+            recorded = {tuple(k): float(c) for k, c in zip(K.tolist(), cost, strict=True)}
+            for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
+                key = (t.params.get("kc"), t.params.get("ti"), t.params.get("td"))
+                if key in recorded:
+                    study.tell(t.number, recorded[key])
+                else:
+                    study.tell(t.number, state=TrialState.FAIL)
+        n_global = max(1, int(round((1.0 - self.refine) * problem.budget)))
         refining = self.refine == 0 or self.sampler == "cmaes"
         while not problem.exhausted:
             if not refining and problem.n_evals >= n_global and study.trials:
