@@ -271,3 +271,52 @@ def test_two_processes_share_one_sqlite_study(tmp_path):
     study = optuna.load_study(study_name="tuning", storage=url)
     complete = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
     assert len(complete) == 120
+
+
+@pytest.mark.slow
+def test_compare_interrupted_then_resumed_equals_uninterrupted(tmp_path):
+    args = [
+        "--tuners",
+        "random",
+        "de",
+        "--seeds",
+        "3",
+        "--budget",
+        "600",
+        "--jobs",
+        "1",
+        "--set",
+        "scenarios.1.horizon=60.0",
+        "--set",
+        "tuners.de.popsize=5",
+        "--json",
+    ]
+
+    def run(*extra, **kw):
+        return subprocess.Popen(
+            [sys.executable, "-m", "tuning.cli", "compare", str(PAPER), *args, *extra],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            env=ENV,
+            **kw,
+        )
+
+    ref = run("--out", str(tmp_path / "ref"))
+    out_ref, err = ref.communicate(timeout=600)
+    assert ref.returncode == 0, err
+    p = run("--out", str(tmp_path / "run"))
+    wait_lines(tmp_path / "run" / "cells.jsonl", 2, p)
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 130 and "--resume" in err and "Traceback" not in err, err
+    partial = json.loads((tmp_path / "run" / "compare.json").read_text())
+    assert partial["interrupted"] and 2 <= len(partial["cells"]) < 6
+    r = run("--out", str(tmp_path / "run"), "--resume")
+    out, err = r.communicate(timeout=600)
+    assert r.returncode == 0, err
+    a, b = json.loads(out_ref)["summary"], json.loads(out)["summary"]
+    for ga, gb in zip(a, b, strict=True):
+        for t in ("random", "de"):
+            assert ga["tuners"][t]["cost_median"] == gb["tuners"][t]["cost_median"]
+            assert ga["tuners"][t]["best_gains"] == gb["tuners"][t]["best_gains"]

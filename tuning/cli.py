@@ -97,7 +97,17 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument(
         "--set", action="append", default=[], metavar="KEY=VALUE", help="override a config value"
     )
-    c.add_argument("--out", type=Path, metavar="DIR", help="write compare.json and figures")
+    c.add_argument(
+        "--out",
+        type=Path,
+        metavar="DIR",
+        help="write compare.json and figures; every finished run goes to DIR/cells.jsonl",
+    )
+    c.add_argument(
+        "--resume",
+        action="store_true",
+        help="with --out DIR: skip the runs DIR/cells.jsonl already holds",
+    )
     c.add_argument("--json", action="store_true", help="print one JSON document")
     c.add_argument("--debug", action="store_true", help="show tracebacks")
 
@@ -333,6 +343,10 @@ def _result_like_spec(result, structure):
 
 
 def _compare(args: argparse.Namespace) -> int:
+    import os
+    import signal
+    import time
+
     from tuning import compare, report
     from tuning.config import load
     from tuning.run import default_jobs
@@ -352,15 +366,70 @@ def _compare(args: argparse.Namespace) -> int:
         raise ConfigError(f"jobs must be an integer >= 1 (got {jobs})")
     cells = compare.plan(tuners, args.seeds, scenarios, objectives)
     tty = sys.stderr.isatty()
+    log = args.out / "cells.jsonl" if args.out else None
+    done_records: dict[tuple, dict] = {}
+    if args.resume:
+        if log is None or not log.exists():
+            raise ConfigError(
+                "--resume needs the --out DIR of an earlier compare (DIR/cells.jsonl)"
+            )
+        for line in log.read_text(encoding="utf-8").splitlines():
+            try:
+                rec = json.loads(line)
+            except ValueError:
+                continue  # torn by a crash: that cell runs again
+            if rec.get("budget") == budget and rec.get("config_digest") == cfg.digest:
+                done_records[compare.key(rec)] = rec
+    elif log is not None:
+        log.parent.mkdir(parents=True, exist_ok=True)
+        log.write_text("")
+    todo = [c for c in cells if compare.key(c) not in done_records]
+    finished: list[dict] = []
 
-    def progress(done: int, total: int) -> None:
+    def on_done(done: int, total: int, rec: dict) -> None:
+        finished.append(rec)
+        if log is not None:
+            with open(log, "a", encoding="utf-8") as f:
+                f.write(json.dumps(dict(rec, budget=budget, config_digest=cfg.digest)) + "\n")
+                f.flush()
+                os.fsync(f.fileno())
         if tty:
-            sys.stderr.write(f"\r{done}/{total} runs")
+            sys.stderr.write(f"\r{done + len(done_records)}/{len(cells)} runs")
             sys.stderr.flush()
 
-    records = compare.run(cfg.data, cells, budget, jobs, progress)
+    previous = signal.signal(signal.SIGTERM, _on_sigterm)
+    try:
+        compare.run(cfg.data, todo, budget, jobs, on_done)
+    except (KeyboardInterrupt, SignalError) as exc:
+        code = exc.code if isinstance(exc, SignalError) else 130
+        target = args.out or Path(f"tuning-interrupted-{time.strftime('%Y%m%d-%H%M%S')}")
+        partial = list(done_records.values()) + finished
+        target.mkdir(parents=True, exist_ok=True)
+        doc = {
+            "budget": budget,
+            "seeds": args.seeds,
+            "interrupted": True,
+            "summary": compare.summarise(partial) if partial else [],
+            "cells": partial,
+        }
+        (target / "compare.json").write_text(json.dumps(doc, indent=1))
+        how = (
+            "resume with the same command and --resume"
+            if args.out
+            else "rerun with --out DIR to be able to resume"
+        )
+        print(
+            f"\ntuning: interrupted after {len(partial)} of {len(cells)} runs; written to "
+            f"{target / 'compare.json'}; {how}",
+            file=sys.stderr,
+        )
+        return code
+    finally:
+        signal.signal(signal.SIGTERM, previous)
     if tty:
         sys.stderr.write("\n")
+    by_key = {**done_records, **{compare.key(r): r for r in finished}}
+    records = [by_key[compare.key(c)] for c in cells]
     summary = compare.summarise(records)
     doc = {"budget": budget, "seeds": args.seeds, "config_digest": cfg.digest, "summary": summary}
     if args.out:

@@ -86,9 +86,12 @@ def run(
     cells: list[Cell],
     budget: int,
     jobs: int,
-    on_done: Callable[[int, int], None] | None = None,
+    on_done: Callable[[int, int, dict[str, Any]], None] | None = None,
 ) -> list[dict[str, Any]]:
-    """Run every cell, ``jobs`` at a time; records come back in the order of ``cells``."""
+    """Run every cell, ``jobs`` at a time; records come back in the order of ``cells``.
+
+    ``on_done(done, total, record)`` is called in this process as each cell finishes.
+    """
     cfg = build(data)  # fail fast, in this process, on a bad config, objective or tuner
     for c in {c.objective for c in cells}:
         resolve_objective(c)
@@ -109,12 +112,19 @@ def run(
         out[i] = rec
         done += 1
         if on_done:
-            on_done(done, len(cells))
+            on_done(done, len(cells), rec)
     return out  # type: ignore[return-value]
 
 
 def _indexed(i: int, data: dict[str, Any], cell: Cell, budget: int) -> tuple[int, dict[str, Any]]:
     return i, run_cell(data, cell, budget)
+
+
+def key(rec: dict[str, Any] | Cell) -> tuple[str, int, str, str]:
+    """Identity of a cell or of its record."""
+    if isinstance(rec, Cell):
+        return (rec.tuner, rec.seed, rec.scenario, rec.objective)
+    return (rec["tuner"], rec["seed"], rec["scenario"], rec["objective"])
 
 
 def running_min(costs: list[float | None]) -> np.ndarray:
