@@ -320,3 +320,100 @@ def test_compare_interrupted_then_resumed_equals_uninterrupted(tmp_path):
         for t in ("random", "de"):
             assert ga["tuners"][t]["cost_median"] == gb["tuners"][t]["cost_median"]
             assert ga["tuners"][t]["best_gains"] == gb["tuners"][t]["best_gains"]
+
+
+def _loky_workers(pid):
+    out = []
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            ppid = int((d / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            cmd = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+        except (OSError, IndexError, ValueError):
+            continue
+        if ppid == pid and "loky" in cmd and "resource_tracker" not in cmd:
+            out.append(int(d.name))
+    return out
+
+
+@pytest.mark.slow
+def test_killed_worker_batch_is_retried_and_scored_right(tmp_path):
+    args = [
+        "--tuner",
+        "random",
+        "--budget",
+        "4096",
+        "--set",
+        "tuners.random.batch=2048",
+        "--seed",
+        "2",
+        "--jobs",
+        "2",
+        "--json",
+    ]
+    ref = subprocess.run(
+        [sys.executable, "-m", "tuning.cli", "tune", str(PAPER), *args],
+        capture_output=True,
+        text=True,
+        env=ENV,
+        timeout=600,
+    )
+    assert ref.returncode == 0, ref.stderr
+    p = tune(str(PAPER), *args, "--out", str(tmp_path))
+    t0 = time.time()
+    victims = []
+    while not victims and time.time() - t0 < 60 and p.poll() is None:
+        victims = _loky_workers(p.pid)
+        time.sleep(0.02)
+    assert victims, "no worker process seen"
+    os.kill(victims[0], signal.SIGKILL)
+    out, err = p.communicate(timeout=600)
+    assert p.returncode == 0, err
+    assert "worker process died" in err and "retrying" in err
+    a, b = json.loads(ref.stdout), json.loads(out)
+    assert b["gains"] == a["gains"] and b["cost"] == a["cost"] and b["n_evals"] == 4096
+
+
+def test_worker_dying_twice_stops_the_run_with_its_checkpoint(tmp_path, monkeypatch, capsys):
+    from joblib.externals.loky.process_executor import TerminatedWorkerError
+
+    import tuning.problem as problem_module
+    from tuning.cli import main
+
+    real = problem_module.simulate
+    calls = {"n": 0}
+
+    def flaky(*a, **k):
+        calls["n"] += 1
+        if calls["n"] > 2:  # the first two batches are scored, then every attempt dies
+            raise TerminatedWorkerError(
+                "A worker process managed by the executor was unexpectedly terminated."
+            )
+        return real(*a, **k)
+
+    monkeypatch.setattr(problem_module, "simulate", flaky)
+    code = main(
+        [
+            "tune",
+            str(PAPER),
+            "--tuner",
+            "random",
+            "--budget",
+            "64",
+            "--set",
+            "tuners.random.batch=16",
+            "--set",
+            "scenarios.1.horizon=30.0",
+            "--out",
+            str(tmp_path),
+        ]
+    )
+    err = capsys.readouterr().err
+    assert code == 1
+    assert "died twice while scoring batch 2" in err and f"tuning tune --resume {tmp_path}" in err
+    assert (tmp_path / "history.jsonl").read_text().count("\n") == 2
+    # and the checkpoint resumes once the workers behave
+    monkeypatch.setattr(problem_module, "simulate", real)
+    assert main(["tune", "--resume", str(tmp_path), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["n_evals"] == 64

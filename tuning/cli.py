@@ -493,12 +493,21 @@ def _list(args: argparse.Namespace) -> int:
     return 0
 
 
+def _one_line_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """Warnings as one line on stderr (the full form with --debug)."""
+    print(f"tuning: warning: {message}", file=sys.stderr)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``tuning`` console script; returns the exit code."""
     argv = sys.argv[1:] if argv is None else argv
     parser = _parser()
     args = parser.parse_args(argv)
     debug = getattr(args, "debug", False) or "--debug" in argv
+    if not debug:
+        import warnings
+
+        warnings.showwarning = _one_line_warning
     if args.command is None:
         parser.print_help()
         return EXIT_BAD_INPUT
