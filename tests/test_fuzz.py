@@ -1,0 +1,223 @@
+"""Property-based: no config, override or command line ever gives a traceback or a hang.
+
+Random and mutated configs go to the loader; random command lines (on a small config whose
+runs take milliseconds) go to the CLI. The only acceptable outcomes are a result, or a
+ConfigError / exit code 2 with one line on stderr.
+"""
+
+import contextlib
+import copy
+import io
+import signal
+import tomllib
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from conftest import PAPER
+from tuning.cli import main
+from tuning.config import build
+from tuning.errors import ConfigError
+
+BASE = tomllib.loads(PAPER.read_text())
+
+values = st.one_of(
+    st.none(),
+    st.booleans(),
+    st.integers(min_value=-(10**12), max_value=10**12),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.text(max_size=8),
+    st.lists(st.floats(allow_nan=True, allow_infinity=True), max_size=4),
+    st.lists(st.integers(-5, 5), max_size=4),
+    st.dictionaries(st.text(max_size=5), st.integers(-3, 3), max_size=2),
+)
+
+
+def _paths(node, prefix=()):
+    if isinstance(node, dict):
+        for k, v in node.items():
+            yield prefix + (k,)
+            yield from _paths(v, prefix + (k,))
+
+
+PATHS = list(_paths(BASE))
+
+
+@st.composite
+def mutated_configs(draw):
+    data = copy.deepcopy(BASE)
+    for _ in range(draw(st.integers(1, 3))):
+        path = draw(st.sampled_from(PATHS))
+        node = data
+        for k in path[:-1]:
+            node = node.get(k) if isinstance(node, dict) else None
+            if not isinstance(node, dict):
+                break
+        if not isinstance(node, dict):
+            continue
+        action = draw(st.sampled_from(["replace", "delete", "add"]))
+        if action == "replace":
+            node[path[-1]] = draw(values)
+        elif action == "delete":
+            node.pop(path[-1], None)
+        else:
+            node[draw(st.text(min_size=1, max_size=6))] = draw(values)
+    return data
+
+
+class _Timeout(Exception):
+    pass
+
+
+@contextlib.contextmanager
+def time_limit(seconds):
+    def handler(signum, frame):
+        raise _Timeout(f"no answer within {seconds} s")
+
+    old = signal.signal(signal.SIGALRM, handler)
+    signal.alarm(seconds)
+    try:
+        yield
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, old)
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(mutated_configs())
+def test_loader_gives_a_config_or_a_config_error(data):
+    with time_limit(20):
+        try:
+            build(data)
+        except ConfigError as exc:
+            assert "\n" not in str(exc)
+
+
+@settings(max_examples=150, deadline=None)
+@given(text=st.text(max_size=200))
+def test_any_toml_text(text, tmp_path_factory):
+    path = tmp_path_factory.mktemp("t") / "c.toml"
+    path.write_text(text)
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+        code = main(["simulate", str(path)])
+    assert code in (0, 2)
+    assert "Traceback" not in err.getvalue()
+
+
+@pytest.fixture(scope="module")
+def small_config(tmp_path_factory):
+    # the paper's config with 3 s scenarios and a 16-evaluation budget: every run is quick
+    text = PAPER.read_text().replace("horizon = 300.0", "horizon = 3.0")
+    text = text.replace("horizon = 30.0", "horizon = 3.0").replace(
+        "horizon = 100.0", "horizon = 3.0"
+    )
+    text = text.replace("budget = 2000", "budget = 16").replace("population = 40", "population = 8")
+    path = tmp_path_factory.mktemp("cfg") / "small.toml"
+    path.write_text(text)
+    return path
+
+
+KEYS = [
+    "plant.ms",
+    "plant.cs",
+    "actuator.tau",
+    "sensor.tau",
+    "simulation.dt",
+    "controllers.P.kc",
+    "controllers.P.ti",
+    "controllers.IMC.lambda",
+    "controllers.IMC.order",
+    "scenarios.1.setpoint",
+    "scenarios.1.dt",
+    "tuning.budget",
+    "tuning.seed",
+    "bounds.kc",
+    "bounds.td",
+    "tuners.ga.population",
+    "tuners.de.popsize",
+    "tuners.bayes.sampler",
+    "plant.kind",
+    "nonsense.key",
+]
+VALS = [
+    "1",
+    "0",
+    "-1",
+    "1e308",
+    "-1e308",
+    "nan",
+    "inf",
+    "'x'",
+    "[1, 2]",
+    "[2, 1]",
+    "[0, 1e9]",
+    "true",
+    "{a = 1}",
+    "3.5",
+    "1e-9",
+    "[]",
+    "=",
+    "",
+]
+
+
+@st.composite
+def command_lines(draw):
+    cmd = draw(st.sampled_from(["simulate", "tune", "compare", "list"]))
+    argv = [cmd]
+    if cmd != "list":
+        argv.append("CONFIG")
+    for _ in range(draw(st.integers(0, 4))):
+        flag = draw(
+            st.sampled_from(
+                [
+                    "--set",
+                    "--scenario",
+                    "--controller",
+                    "--tuner",
+                    "--objective",
+                    "--budget",
+                    "--seed",
+                    "--jobs",
+                    "--json",
+                    "--tuners",
+                    "--seeds",
+                ]
+            )
+        )
+        if flag == "--set":
+            argv += [flag, f"{draw(st.sampled_from(KEYS))}={draw(st.sampled_from(VALS))}"]
+        elif flag == "--json":
+            argv.append(flag)
+        else:
+            argv += [
+                flag,
+                draw(
+                    st.sampled_from(["1", "0", "-3", "2", "A", "P", "ga", "de", "ise", "x", "1e3"])
+                ),
+            ]
+    return argv
+
+
+@settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(argv=command_lines())
+def test_cli_never_tracebacks_or_hangs(small_config, argv):
+    argv = [str(small_config) if a == "CONFIG" else a for a in argv]
+    if "--jobs" in argv or "compare" in argv:
+        argv += ["--jobs", "1"]  # keep the fuzzer in one process
+    err = io.StringIO()
+    with time_limit(60), contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+        try:
+            code = main(argv)
+        except SystemExit as exc:  # argparse: --help or a usage error
+            code = exc.code
+    text = err.getvalue()
+    assert code in (0, 1, 2), (argv, text)
+    assert "Traceback" not in text, (argv, text)
+    if code == 2:
+        assert len([x for x in text.strip().splitlines() if x.startswith("tuning: error")]) == 1, (
+            argv,
+            text,
+        )
