@@ -15,10 +15,11 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from conftest import PAPER
 from tuning.cli import main
 from tuning.config import build
 from tuning.errors import ConfigError
+
+from conftest import PAPER
 
 BASE = tomllib.loads(PAPER.read_text())
 
@@ -66,14 +67,14 @@ def mutated_configs(draw):
     return data
 
 
-class _Timeout(Exception):
+class _TimeoutError(Exception):
     pass
 
 
 @contextlib.contextmanager
 def time_limit(seconds):
     def handler(signum, frame):
-        raise _Timeout(f"no answer within {seconds} s")
+        raise _TimeoutError(f"no answer within {seconds} s")
 
     old = signal.signal(signal.SIGALRM, handler)
     signal.alarm(seconds)

@@ -21,8 +21,15 @@ class _Parser(argparse.ArgumentParser):
         """Report a bad flag in one line."""
         self.exit(
             EXIT_BAD_INPUT,
-            f"tuning: error: {message} (see tuning {self.prog.split()[-1]} --help)\n",
+            f"tuning: error: {message} (see {self.prog} --help)\n",
         )
+
+
+def _backend_flags(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--backend", default="loky", help="loky (processes on this machine, default) or dask"
+    )
+    p.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler, with --backend dask")
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -81,6 +88,7 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument(
         "--resume", type=Path, metavar="DIR", help="continue the run checkpointed in DIR"
     )
+    _backend_flags(t)
     t.add_argument("--json", action="store_true", help="print one JSON document")
     t.add_argument("--debug", action="store_true", help="show tracebacks")
 
@@ -108,6 +116,7 @@ def _parser() -> argparse.ArgumentParser:
         action="store_true",
         help="with --out DIR: skip the runs DIR/cells.jsonl already holds",
     )
+    _backend_flags(c)
     c.add_argument("--json", action="store_true", help="print one JSON document")
     c.add_argument("--debug", action="store_true", help="show tracebacks")
 
@@ -513,6 +522,13 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_BAD_INPUT
     try:
         commands = {"simulate": _simulate, "tune": _tune, "compare": _compare, "list": _list}
+        if args.command in ("tune", "compare"):
+            from tuning.backend import use_backend
+
+            with use_backend(args.backend, args.scheduler) as threads:
+                if threads and not args.jobs:
+                    args.jobs = threads
+                return commands[args.command](args)
         return commands[args.command](args)
     except ConfigError as exc:
         if debug:

@@ -7,6 +7,7 @@ budget. ``evaluate(K)`` scores a whole batch of candidate gains by simulating th
 
 from __future__ import annotations
 
+import sys
 import time
 import warnings
 from collections import deque
@@ -27,6 +28,17 @@ Array = NDArray[np.float64]
 
 #: the finite cost given to an unstable or non-finite candidate
 PENALTY = 1e10
+
+
+def _is_worker_death(exc: BaseException) -> bool:
+    """True for the exceptions that mean a worker process died (loky's, and Dask's)."""
+    if isinstance(exc, TerminatedWorkerError):
+        return True
+    if "distributed" in sys.modules:  # only a Dask run can have raised Dask's
+        from distributed.scheduler import KilledWorker
+
+        return isinstance(exc, KilledWorker)
+    return False
 
 
 class WorkerError(RuntimeError):
@@ -291,7 +303,9 @@ class Problem:
                     n_jobs=self.n_jobs,
                     min_chunk=self.min_chunk,
                 )
-            except TerminatedWorkerError as exc:
+            except Exception as exc:
+                if not _is_worker_death(exc):
+                    raise
                 if attempt == 2:
                     raise WorkerError(
                         f"a worker process died twice while scoring batch {self.n_batches} "
