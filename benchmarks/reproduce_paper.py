@@ -202,11 +202,7 @@ def main() -> None:
         ]
 
     # Figure 4: open loop A-D
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = report.pyplot()
     fig, axes = plt.subplots(2, 2, figsize=(11, 7))
     for ax, sc in zip(axes.flat, "ABCD", strict=True):
         scenario = cfg.scenario(sc)

@@ -171,14 +171,20 @@ def _simulate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _result_spec(path: str):
+def _tuned_spec(tuner: str, gains, structure: dict, description: str = ""):
+    """A controller spec ``tuned(TUNER)`` for tuned gains and their PID structure."""
     from tuning.config import ControllerSpec
     from tuning.controllers import PID
+
+    pid = PID(structure.get("derivative", "error"), structure.get("filter_n"))
+    return ControllerSpec(f"tuned({tuner})", pid, gains, description)
+
+
+def _result_spec(path: str):
     from tuning.result import load_gains
 
     tuner, gains, structure = load_gains(path)
-    pid = PID(structure.get("derivative", "error"), structure.get("filter_n"))
-    return ControllerSpec(f"tuned({tuner})", pid, gains, f"from {path}")
+    return _tuned_spec(tuner, gains, structure, f"from {path}")
 
 
 class SignalError(Exception):
@@ -278,7 +284,7 @@ def _tune(args: argparse.Namespace) -> int:
         signal.signal(signal.SIGTERM, previous)
     bar.close()
     scenario = problem.scenario
-    tuned = _result_like_spec(result, problem.structure)
+    tuned = _tuned_spec(result.tuner, result.gains, result.structure)
     results = {tuned.name: (tuned.gains, tuned.simulate(cfg.loop, scenario))}
     if out is not None:
         path = result.write(out)
@@ -343,12 +349,6 @@ def _save_interrupted(problem, name, seed, digest, wall, out, code) -> int:
         file=sys.stderr,
     )
     return code
-
-
-def _result_like_spec(result, structure):
-    from tuning.config import ControllerSpec
-
-    return ControllerSpec(f"tuned({result.tuner})", structure, result.gains)
 
 
 def _compare(args: argparse.Namespace) -> int:
@@ -471,19 +471,13 @@ def _compare(args: argparse.Namespace) -> int:
 
 
 def _best_controllers(cfg, group, trajectories: bool):
-    from tuning.config import ControllerSpec
-    from tuning.controllers import PID, Gains
+    from tuning.controllers import Gains
 
     scenario = cfg.scenario(group["scenario"])
     results = {}
     for name, r in group["tuners"].items():
         g = r["best_gains"]
-        st = r["structure"]
-        spec = ControllerSpec(
-            f"tuned({name})",
-            PID(st.get("derivative", "error"), st.get("filter_n")),
-            Gains(g["kc"], g["ti"], g["td"]),
-        )
+        spec = _tuned_spec(name, Gains(g["kc"], g["ti"], g["td"]), r["structure"])
         results[spec.name] = (spec.gains, spec.simulate(cfg.loop, scenario, trajectories))
     return results
 

@@ -12,9 +12,10 @@ import numpy as np
 from tuning.controllers import Gains
 from tuning.problem import PENALTY
 from tuning.scenario import Scenario
-from tuning.simulate import Response
+from tuning.simulate import CRITERIA, Response
 
 #: JSON/report keys of a closed-loop controller, in order (see the README)
+JSON_KEYS = CRITERIA
 JSON_KEYS = (
     "overshoot",
     "peak_time",
@@ -28,6 +29,16 @@ JSON_KEYS = (
     "itae",
     "max_force",
 )
+
+
+def pyplot():
+    """The pyplot module on matplotlib's file-only Agg backend (no screen needed)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
 
 
 def _num(x: float) -> float | None:
@@ -170,10 +181,7 @@ def plot_closed_loop(
     One figure per group of controllers; a group whose controllers were not simulated is
     skipped. Returns the files written.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     directory.mkdir(parents=True, exist_ok=True)
     groups = [[n for n in g if n in results] for g in groups] or [list(results)]
@@ -205,10 +213,7 @@ def plot_closed_loop(
 
 def plot_open_loop(directory: Path, scenario: Scenario, resp: Response) -> list[Path]:
     """A PNG like the paper's Figure 4: the displacement of the passive suspension."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     directory.mkdir(parents=True, exist_ok=True)
     fig, ax = plt.subplots(figsize=(8, 4))
@@ -281,10 +286,7 @@ def _unpenalised(x: np.ndarray) -> np.ndarray:
 
 def plot_convergence(directory: Path, records: list[dict[str, Any]]) -> list[Path]:
     """Best cost so far against evaluations and against wall time, median and IQR over seeds."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     from tuning.compare import running_min
 
