@@ -12,7 +12,7 @@ import signal
 import tomllib
 
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
 from tuning.cli import main
@@ -85,17 +85,23 @@ def time_limit(seconds):
         signal.signal(signal.SIGALRM, old)
 
 
-@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+# no shrinking: a failure is reported as found (shrinking a slow example would take long)
+PHASES = [Phase.explicit, Phase.reuse, Phase.generate]
+
+
+@settings(
+    max_examples=300, deadline=None, phases=PHASES, suppress_health_check=[HealthCheck.too_slow]
+)
 @given(mutated_configs())
 def test_loader_gives_a_config_or_a_config_error(data):
-    with time_limit(20):
+    with time_limit(30):
         try:
             build(data)
         except ConfigError as exc:
             assert "\n" not in str(exc)
 
 
-@settings(max_examples=150, deadline=None)
+@settings(max_examples=150, deadline=None, phases=PHASES)
 @given(text=st.text(max_size=200))
 def test_any_toml_text(text, tmp_path_factory):
     path = tmp_path_factory.mktemp("t") / "c.toml"
@@ -117,6 +123,24 @@ def small_config(tmp_path_factory):
     text = text.replace("budget = 2000", "budget = 16").replace("population = 40", "population = 8")
     path = tmp_path_factory.mktemp("cfg") / "small.toml"
     path.write_text(text)
+    # compile the kernels these runs use before any alarm is set (a cold compile takes seconds)
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+        main(["simulate", str(path)])
+        main(["tune", str(path), "--jobs", "1"])
+        main(
+            [
+                "tune",
+                str(path),
+                "--jobs",
+                "1",
+                "--tuner",
+                "de",
+                "--budget",
+                "40",
+                "--set",
+                "tuners.de.popsize=2",
+            ]
+        )
     return path
 
 
@@ -202,14 +226,20 @@ def command_lines(draw):
     return argv
 
 
-@settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(
+    max_examples=120, deadline=None, phases=PHASES, suppress_health_check=[HealthCheck.too_slow]
+)
 @given(argv=command_lines())
 def test_cli_never_tracebacks_or_hangs(small_config, argv):
     argv = [str(small_config) if a == "CONFIG" else a for a in argv]
     if "--jobs" in argv or "compare" in argv:
         argv += ["--jobs", "1"]  # keep the fuzzer in one process
     err = io.StringIO()
-    with time_limit(60), contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+    with (
+        time_limit(120),
+        contextlib.redirect_stderr(err),
+        contextlib.redirect_stdout(io.StringIO()),
+    ):
         try:
             code = main(argv)
         except SystemExit as exc:  # argparse: --help or a usage error

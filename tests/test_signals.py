@@ -34,3 +34,8 @@ def test_random_road_is_seeded_and_bounded():
 def test_random_road_rejects_bad_parameters(args, msg):
     with pytest.raises(ConfigError, match=msg):
         random_bumps(0, *args, "road")
+
+
+def test_random_road_refuses_absurd_windows():
+    with pytest.raises(ConfigError, match="segments"):
+        random_bumps(0, (-0.1, 0.1), (2.0, 15.0), 0.0, 1e8, "road")

@@ -235,7 +235,8 @@ def _signal(value: Any, where: str, horizon: float) -> PiecewiseConstant:
             if len(amp) != 2 or len(dur) != 2:
                 raise ConfigError(f"{where}.amplitude and .duration must be [low, high] pairs")
             start = _number(value, "start", where, 0.0, nonneg=True)
-            stop = _number(value, "stop", where, horizon, positive=True)
+            # the road beyond the horizon is never seen: do not draw it
+            stop = min(_number(value, "stop", where, horizon, positive=True), horizon)
             return random_bumps(seed, (amp[0], amp[1]), (dur[0], dur[1]), start, stop, where)
         if "kind" in value:
             raise ConfigError(f"{where}.kind must be 'random' (got {value['kind']!r})")

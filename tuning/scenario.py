@@ -52,9 +52,9 @@ class Scenario:
             raise ConfigError(
                 f"{key}.horizon must be larger than dt = {self.dt} s (got {self.horizon})"
             )
-        if self.n_steps > 50_000_000:
+        if self.n_steps > 20_000_000:
             raise ConfigError(
-                f"{key}: horizon/dt = {self.n_steps} steps is too many; use at most 5e7"
+                f"{key}: horizon/dt = {self.n_steps:.3g} steps is too many; use at most 2e7"
             )
 
     @property

@@ -73,6 +73,10 @@ def table(times: list[float], values: list[float], key: str) -> PiecewiseConstan
     return PiecewiseConstant(t, v)
 
 
+#: most segments a random road may have (a guard against absurd windows)
+MAX_SEGMENTS = 1_000_000
+
+
 def random_bumps(
     seed: int,
     amplitude: tuple[float, float],
@@ -112,6 +116,12 @@ def random_bumps(
         )
     if not 0 <= start < stop:
         raise ConfigError(f"{key}: need 0 <= start < stop, s (got start={start}, stop={stop})")
+    if (stop - start) / dmin > MAX_SEGMENTS:
+        raise ConfigError(
+            f"{key}: a {stop - start:g} s window of segments from {dmin:g} s would hold up to "
+            f"{(stop - start) / dmin:.3g} segments; use at most {MAX_SEGMENTS:,} (a longer "
+            "duration or a shorter window)"
+        )
     rng = np.random.default_rng(seed)
     times = [float(start)]
     values = []
