@@ -189,3 +189,10 @@ def test_open_loop_static_deflection():
     r = simulate(LOOP, sc, trajectories=True)
     assert r["steady_state"][0] == pytest.approx(3500 / 14671, rel=1e-12)
     assert r.y[0, -1] == pytest.approx(3500 / 14671, rel=1e-4)
+
+
+def test_gains_that_overflow_the_matrices_are_unstable_not_an_error():
+    r = simulate(
+        LOOP, Scenario("s", 3.0, 0.01, setpoint=constant(0.05)), PID(), [[1e308, 1e-300, 1e308]]
+    )
+    assert r.stable.tolist() == [False] and np.isinf(r["ise"][0])

@@ -123,10 +123,14 @@ def unstable(A: Array) -> NDArray[np.bool_]:
     The threshold is relative, ``1e-9 · max(1, max|λ|)``, so that modes on the imaginary axis
     (the IMC's exact pole–zero cancellations) count as not unstable.
     """
-    lam = np.linalg.eigvals(A)
-    finite = np.all(np.isfinite(lam), axis=1)
-    scale = np.maximum(1.0, np.max(np.abs(np.where(np.isfinite(lam), lam, 0)), axis=1))
-    return ~finite | (np.max(lam.real, axis=1) > 1e-9 * scale)
+    out = ~np.all(np.isfinite(A), axis=(1, 2))  # gains that overflowed the matrices
+    ok = np.flatnonzero(~out)
+    if ok.size:
+        lam = np.linalg.eigvals(A[ok])
+        finite = np.all(np.isfinite(lam), axis=1)
+        scale = np.maximum(1.0, np.max(np.abs(np.where(np.isfinite(lam), lam, 0)), axis=1))
+        out[ok] = ~finite | (np.max(lam.real, axis=1) > 1e-9 * scale)
+    return out
 
 
 def _steady_state(batch: Batch, w_final: Array) -> Array:
@@ -156,7 +160,7 @@ def _run_batch(batch: Batch, scenario: Scenario, trajectories: bool) -> tuple[Ar
     norm = r_final if r_final != 0.0 else 1.0
     bad = unstable(batch.A)
     good = np.flatnonzero(~bad)
-    raw = np.full((kern.N_OUT, S), np.inf)
+    raw = np.full((kern.N_OUT + 1, S), np.inf)  # the kernel's rows, then y(inf)
     K1 = w.shape[0]
     y = np.full((S, K1), np.nan) if trajectories else None
     u = np.full((S, K1), np.nan) if trajectories else None
@@ -182,15 +186,11 @@ def _run_batch(batch: Batch, scenario: Scenario, trajectories: bool) -> tuple[Ar
             ys,
             us,
         )
-        raw[:, good] = out
-        yss = _steady_state(sub, w[-1])
-        raw = np.vstack([raw, np.full((1, S), np.inf)])
-        raw[-1, good] = yss
+        raw[: kern.N_OUT, good] = out
+        raw[-1, good] = _steady_state(sub, w[-1])
         if trajectories:
             y[good] = ys
             u[good] = us
-    else:
-        raw = np.vstack([raw, np.full((1, S), np.inf)])
     # a loop that passed the eigenvalue test but overflowed is unstable too
     overflow = ~np.all(np.isfinite(raw[[kern.ISE, kern.ZMAX, kern.UMAX]]), axis=0)
     bad = bad | overflow
@@ -251,7 +251,8 @@ def _simulate_serial(
 ) -> tuple[Array, NDArray[np.bool_], Array | None, Array | None]:
     if scenario.open_loop or controller is None:
         return _run_batch(loop.open(), scenario, traj)
-    groups = batches(loop, controller, K)
+    with np.errstate(over="ignore", invalid="ignore"):  # overflowing gains: flagged unstable
+        groups = batches(loop, controller, K)
     S = sum(idx.size for idx, _ in groups)
     raw = np.empty((kern.N_OUT + 1, S))
     stable = np.empty(S, dtype=bool)
