@@ -16,19 +16,6 @@ from tuning.simulate import CRITERIA, Response
 
 #: JSON/report keys of a closed-loop controller, in order (see the README)
 JSON_KEYS = CRITERIA
-JSON_KEYS = (
-    "overshoot",
-    "peak_time",
-    "rise_time",
-    "rise_time_first",
-    "settling_time",
-    "steady_state_error",
-    "ise",
-    "iae",
-    "itse",
-    "itae",
-    "max_force",
-)
 
 
 def pyplot():
