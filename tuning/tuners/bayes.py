@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib.util
 import logging
+import time
 import warnings
 from dataclasses import dataclass
 
@@ -97,6 +98,29 @@ class Bayes:
             return optuna.samplers.GPSampler(seed=seed, n_startup_trials=self.n_startup)
         return optuna.samplers.RandomSampler(seed=seed)
 
+    def _open_study(self, optuna, seed: int):
+        """Create or load the study.
+
+        A storage that another process is creating at the same moment (two processes
+        starting on one new SQLite file) is retried a few times.
+        """
+        for attempt in range(6):
+            try:
+                return optuna.create_study(
+                    direction="minimize",
+                    sampler=self._make_sampler(seed),
+                    storage=self.storage,
+                    study_name=self.study_name,
+                    load_if_exists=self.storage is not None,
+                )
+            except Exception as exc:
+                if self.storage is None or attempt == 5:
+                    raise ConfigError(
+                        f"bayes: cannot open storage {self.storage!r}: {str(exc).splitlines()[0]}"
+                    ) from exc
+                time.sleep(0.2 * (attempt + 1))
+        raise AssertionError("unreachable")
+
     def tune(self, problem, rng: np.random.Generator) -> Gains:
         """Ask a batch, score it with one `evaluate`, tell the costs; until the budget is spent."""
         import optuna
@@ -110,16 +134,7 @@ class Bayes:
             "td": FloatDistribution(b.td[0], b.td[1]),
         }
         seed = int(rng.integers(2**31))
-        try:
-            study = optuna.create_study(
-                direction="minimize",
-                sampler=self._make_sampler(seed),
-                storage=self.storage,
-                study_name=self.study_name,
-                load_if_exists=self.storage is not None,
-            )
-        except Exception as exc:
-            raise ConfigError(f"bayes: cannot open storage {self.storage!r}: {exc}") from exc
+        study = self._open_study(optuna, seed)
         if problem.resuming:
             # trials asked by the interrupted run but never told: told their recorded cost
             # where the checkpoint holds them (killed between scoring and telling), else
