@@ -26,6 +26,17 @@ def tune(*args, **kw):
     )
 
 
+def run_cli(*args, timeout=600):
+    """``tuning ARGS`` in a subprocess, run to completion."""
+    return subprocess.run(
+        [sys.executable, "-m", "tuning.cli", *args],
+        capture_output=True,
+        text=True,
+        env=ENV,
+        timeout=timeout,
+    )
+
+
 def wait_lines(path: Path, n: int, proc, timeout=120.0):
     t0 = time.time()
     while time.time() - t0 < timeout:
@@ -82,13 +93,7 @@ def test_kill_9_and_resume_equals_uninterrupted(tmp_path, tuner, budget, opts):
     p.wait(timeout=60)
     assert not (tmp_path / "run" / "result.json").exists()
     done = (tmp_path / "run" / "history.jsonl").read_text().count("\n")
-    r = subprocess.run(
-        [sys.executable, "-m", "tuning.cli", "tune", "--resume", str(tmp_path / "run"), "--json"],
-        capture_output=True,
-        text=True,
-        env=ENV,
-        timeout=600,
-    )
+    r = run_cli("tune", "--resume", str(tmp_path / "run"), "--json", timeout=600)
     assert r.returncode == 0, r.stderr
     a, b = json.loads(out_ref), json.loads(r.stdout)
     assert b["n_evals"] == a["n_evals"] <= budget
@@ -121,26 +126,18 @@ def test_signal_saves_best_so_far_and_says_how_to_resume(tmp_path, sig, code):
 
 def test_torn_last_line_is_ignored(tmp_path):
     # a crash in the middle of a write leaves half a line: resume drops it (the batch in flight)
-    r = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "tuning.cli",
-            "tune",
-            str(PAPER),
-            "--tuner",
-            "random",
-            "--budget",
-            "64",
-            "--set",
-            "tuners.random.batch=16",
-            *COMMON,
-            "--out",
-            str(tmp_path),
-        ],
-        capture_output=True,
-        text=True,
-        env=ENV,
+    r = run_cli(
+        "tune",
+        str(PAPER),
+        "--tuner",
+        "random",
+        "--budget",
+        "64",
+        "--set",
+        "tuners.random.batch=16",
+        *COMMON,
+        "--out",
+        str(tmp_path),
         timeout=300,
     )
     assert r.returncode == 0, r.stderr
@@ -148,63 +145,37 @@ def test_torn_last_line_is_ignored(tmp_path):
     hist = tmp_path / "history.jsonl"
     lines = hist.read_text().splitlines(keepends=True)
     hist.write_text("".join(lines[:2]) + lines[2][: len(lines[2]) // 2])
-    r = subprocess.run(
-        [sys.executable, "-m", "tuning.cli", "tune", "--resume", str(tmp_path), "--json"],
-        capture_output=True,
-        text=True,
-        env=ENV,
-        timeout=300,
-    )
+    r = run_cli("tune", "--resume", str(tmp_path), "--json", timeout=300)
     assert r.returncode == 0, r.stderr
     b = json.loads(r.stdout)
     assert b["gains"] == ref["gains"] and b["cost"] == ref["cost"] and b["n_evals"] == 64
 
 
 def test_resume_of_a_changed_run_is_refused(tmp_path):
-    r = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "tuning.cli",
-            "tune",
-            str(PAPER),
-            "--tuner",
-            "random",
-            "--budget",
-            "32",
-            "--set",
-            "tuners.random.batch=16",
-            *COMMON,
-            "--out",
-            str(tmp_path),
-        ],
-        capture_output=True,
-        text=True,
-        env=ENV,
+    r = run_cli(
+        "tune",
+        str(PAPER),
+        "--tuner",
+        "random",
+        "--budget",
+        "32",
+        "--set",
+        "tuners.random.batch=16",
+        *COMMON,
+        "--out",
+        str(tmp_path),
         timeout=300,
     )
     assert r.returncode == 0
     meta = json.loads((tmp_path / "run.json").read_text())
     meta["seed"] = 6  # another seed draws other candidates than the history holds
     (tmp_path / "run.json").write_text(json.dumps(meta))
-    r = subprocess.run(
-        [sys.executable, "-m", "tuning.cli", "tune", "--resume", str(tmp_path)],
-        capture_output=True,
-        text=True,
-        env=ENV,
-        timeout=300,
-    )
+    r = run_cli("tune", "--resume", str(tmp_path), timeout=300)
     assert r.returncode == 2 and "left its checkpoint at batch 0" in r.stderr
 
 
 def test_resume_without_checkpoint(tmp_path):
-    r = subprocess.run(
-        [sys.executable, "-m", "tuning.cli", "tune", "--resume", str(tmp_path)],
-        capture_output=True,
-        text=True,
-        env=ENV,
-        timeout=120,
-    )
+    r = run_cli("tune", "--resume", str(tmp_path), timeout=120)
     assert r.returncode == 2 and "no run.json there" in r.stderr
 
 
@@ -228,13 +199,7 @@ def test_bayes_resumes_from_its_sqlite_study(tmp_path):
     p.send_signal(signal.SIGKILL)
     p.wait(timeout=60)
     done = (tmp_path / "history.jsonl").read_text().count("\n")
-    r = subprocess.run(
-        [sys.executable, "-m", "tuning.cli", "tune", "--resume", str(tmp_path), "--json"],
-        capture_output=True,
-        text=True,
-        env=ENV,
-        timeout=600,
-    )
+    r = run_cli("tune", "--resume", str(tmp_path), "--json", timeout=600)
     assert r.returncode == 0, r.stderr
     assert json.loads(r.stdout)["n_evals"] == 400
     study = optuna.load_study(study_name="tuning", storage=f"sqlite:///{tmp_path / 'study.db'}")
@@ -352,13 +317,7 @@ def test_killed_worker_batch_is_retried_and_scored_right(tmp_path):
         "2",
         "--json",
     ]
-    ref = subprocess.run(
-        [sys.executable, "-m", "tuning.cli", "tune", str(PAPER), *args],
-        capture_output=True,
-        text=True,
-        env=ENV,
-        timeout=600,
-    )
+    ref = run_cli("tune", str(PAPER), *args, timeout=600)
     assert ref.returncode == 0, ref.stderr
     p = tune(str(PAPER), *args, "--out", str(tmp_path))
     t0 = time.time()
