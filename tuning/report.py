@@ -28,6 +28,14 @@ def pyplot():
     return plt
 
 
+def _save(plt, fig, path: Path) -> Path:
+    """Lay out, write as PNG and close a figure; returns ``path``."""
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def _num(x: float) -> float | None:
     """A JSON-safe number: None for inf/NaN (never settles, undefined, unstable)."""
     x = float(x)
@@ -190,11 +198,7 @@ def plot_closed_loop(
         ax2.set_ylabel("actuator force, N")
         ax2.set_xlabel("t, s")
         ax2.set_title("(b) actuator force")
-        fig.tight_layout()
-        path = directory / f"scenario-{scenario.name}-group{gi}.png"
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        written.append(path)
+        written.append(_save(plt, fig, directory / f"scenario-{scenario.name}-group{gi}.png"))
     return written
 
 
@@ -211,11 +215,7 @@ def plot_open_loop(directory: Path, scenario: Scenario, resp: Response) -> list[
     ax.set_ylabel("m")
     ax.set_title(f"scenario {scenario.name} (open loop): {scenario.description}", fontsize=9)
     ax.legend()
-    fig.tight_layout()
-    path = directory / f"scenario-{scenario.name}.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return [path]
+    return [_save(plt, fig, directory / f"scenario-{scenario.name}.png")]
 
 
 def compare_tables(summary: list[dict[str, Any]]) -> str:
@@ -326,9 +326,5 @@ def plot_convergence(directory: Path, records: list[dict[str, Any]]) -> list[Pat
             ax.grid(alpha=0.3)
         ax1.legend(fontsize=8)
         fig.suptitle(f"scenario {sc}, objective {obj}: median and interquartile range over seeds")
-        fig.tight_layout()
-        path = directory / f"convergence-{sc}-{obj}.png"
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        written.append(path)
+        written.append(_save(plt, fig, directory / f"convergence-{sc}-{obj}.png"))
     return written
