@@ -18,48 +18,13 @@ from pathlib import Path
 
 from tuning import report
 from tuning.config import load
+from tuning.paper import TABLE3, TABLE4, TABLE5, TABLE6
 from tuning.run import problem_from_config, run_tuner
 from tuning.simulate import simulate
 from tuning.tuners import make_tuner, ultimate_point
 
 ROOT = Path(__file__).resolve().parents[1]
 
-TABLE3 = {  # Kc, ti, td
-    "P (Z-N)": (98500, None, None),
-    "PI (Z-N)": (88650, 23.79, None),
-    "PID (Z-N)": (118200, 14.27, 0.357),
-    "PI (T-L)": (197000, 62.8, None),
-    "PID (T-L)": (197000, 62.8, 0.453),
-    "PID (OPT)": (19461, 40, 7.39),
-}
-TABLE4 = {  # overshoot %, peak time s, rise time s, settling s, ss error m
-    "P": (198.6, 9, 1.8, None, 0.0062),
-    "PI(ZN)": (245.6, 10, 1.9, 90.5, 0),
-    "PI(TL)": (400, 4, 0.8, 82.5, 0),
-    "PID(ZN)": (340.4, 9, 1.3, 118.5, 0),
-    "PID(TL)": (370, 6, 0.3, 59.5, 0),
-    "PID(OPT)": (59, 0.5, 0.3, 4.5, 0),
-    "PID(OPT) N=100": (59, 0.5, 0.3, 4.5, 0),
-    "IMC": (74, 16.5, 8.5, 46, 0),
-}
-TABLE5 = {  # ISE, IAE, ITSE, ITAE, scenario 1
-    "P": (0.239, 6.721, 6.355, 622.37),
-    "PI(ZN)": (0.406, 5.692, 6.116, 139.4),
-    "PI(TL)": (0.716, 6.532, 7.591, 121.13),
-    "PID(ZN)": (0.780, 8.911, 13.551, 276.1),
-    "PID(TL)": (0.592, 5.550, 5.386, 87.97),
-    "PID(OPT)": (0.004, 0.138, 0.0012, 0.618),
-    "IMC": (0.065, 2.126, 0.916, 38.39),
-}
-TABLE6 = {  # scenario 2
-    "P": (0.247, 6.899, 6.672, 631.44),
-    "PI(ZN)": (0.413, 5.802, 6.424, 147.79),
-    "PI(TL)": (0.720, 6.633, 7.895, 130.12),
-    "PID(ZN)": (0.787, 8.879, 13.539, 274.39),
-    "PID(TL)": (0.597, 5.693, 5.697, 99.77),
-    "PID(OPT)": (0.0167, 0.967, 0.397, 31.01),
-    "IMC": (0.079, 2.431, 1.348, 56.5),
-}
 FIGURES = {  # figure: (scenario, controllers)
     "fig08": ("1", ["P", "PI(ZN)", "PI(TL)"]),
     "fig09": ("1", ["PID(ZN)", "PID(TL)", "PID(OPT)"]),

@@ -8,25 +8,8 @@ import math
 
 import pytest
 
-# Table 4: overshoot %, peak time s, rise time s, settling time s (None: "--"), ss error m
-TABLE4 = {
-    "P": (198.6, 9.0, 1.8, None, 0.0062),
-    "PI(ZN)": (245.6, 10.0, 1.9, 90.5, 0.0),
-    "PI(TL)": (400.0, 4.0, 0.8, 82.5, 0.0),
-    "PID(ZN)": (340.4, 9.0, 1.3, 118.5, 0.0),
-    "PID(TL)": (370.0, 6.0, 0.3, 59.5, 0.0),
-    "PID(OPT) N=100": (59.0, 0.5, 0.3, 4.5, 0.0),
-    "IMC": (74.0, 16.5, 8.5, 46.0, 0.0),
-}
-# Table 5 (its 5th column is labelled "PID (Z-N)" a second time; it is PID (T-L))
-TABLE5 = {
-    "P": (0.239, 6.721, 6.355, 622.37),
-    "PI(ZN)": (0.406, 5.692, 6.116, 139.4),
-    "PI(TL)": (0.716, 6.532, 7.591, 121.13),
-    "PID(ZN)": (0.780, 8.911, 13.551, 276.1),
-    "PID(TL)": (0.592, 5.550, 5.386, 87.97),
-    "IMC": (0.065, 2.126, 0.916, 38.39),
-}
+from tuning.paper import TABLE4, TABLE5
+
 # cells where the paper's own loop does not give the published number (measured: see README)
 KNOWN_DIFFERENT = {("PI(TL)", "peak_time"), ("PID(ZN)", "settling_time")}
 
@@ -35,7 +18,8 @@ def _get(resp, key):
     return float(resp[key][0])
 
 
-@pytest.mark.parametrize("name", list(TABLE4))
+# PID(OPT) with the ideal derivative does not follow Table 4: tested below
+@pytest.mark.parametrize("name", [n for n in TABLE4 if n != "PID(OPT)"])
 def test_table4(scenario1_responses, name):
     os_, tp, tr, ts, ess = TABLE4[name]
     r = scenario1_responses[name]
@@ -77,7 +61,8 @@ def test_ideal_derivative_opt_pid_differs_from_table4(scenario1_responses):
     assert _get(r, "settling_time") == pytest.approx(5.17, abs=0.02)
 
 
-@pytest.mark.parametrize("name", list(TABLE5))
+# the paper's PID(OPT) integrals follow no common ratio (README)
+@pytest.mark.parametrize("name", [n for n in TABLE5 if n != "PID(OPT)"])
 def test_table5_up_to_the_measured_factor(scenario1_responses, name):
     # by definition, every integral is half the paper's: paper/ours = 2 within 3 % for all
     # four criteria (the paper's 2-3 significant digits allow ~1 %; IMC's ISE is 2.05)
