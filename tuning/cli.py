@@ -483,16 +483,9 @@ def _best_controllers(cfg, group, trajectories: bool):
 
 
 def _list(args: argparse.Namespace) -> int:
-    from tuning.objectives import OBJECTIVES
-    from tuning.tuners import TUNERS
-    from tuning.tuners._base import summary
+    from tuning.listing import listing
 
-    print("tuners:")
-    for name, factory in TUNERS:
-        print(f"  {name:<18} {summary(factory)}")
-    print("objectives:")
-    for name, obj in OBJECTIVES:
-        print(f"  {name:<18} {obj.summary}")
+    print(listing())
     return 0
 
 
