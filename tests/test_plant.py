@@ -68,14 +68,54 @@ def test_generic_tf_plant_matches_python_control():
         assert abs(complex(sys(s)) - complex(ref(s))) <= 1e-12 * abs(complex(ref(s)))
 
 
-def test_generic_ss_plant_tf_has_no_spurious_terms():
-    # from the quarter car's own matrices the numerator must come back with degree 2
-    A, B, E, C, _ = QuarterCar().state_space()
+U = np.finfo(float).eps / 2  # unit roundoff of IEEE-754 double precision
+
+
+def _gamma(m):
+    return m * U / (1 - m * U)
+
+
+def _leverrier_magnitudes(A, col, C):
+    """|C| Ñ_k |col|, k = 0..n-1: the Faddeev-Leverrier recurrence run on magnitudes."""
+    n = A.shape[0]
+    Nabs, out = np.eye(n), []
+    for k in range(1, n + 1):
+        out.append(np.abs(C) @ Nabs @ np.abs(col))
+        M = np.abs(A) @ Nabs
+        Nabs = M + np.trace(M) / k * np.eye(n)
+    return np.array(out)
+
+
+@pytest.mark.parametrize(
+    "which,table2", [("gp", [283.0, 0.0, 124660.0]), ("gd", [-30292380.0, 0.0, 0.0])]
+)
+def test_generic_ss_plant_tf_has_no_spurious_terms(which, table2):
+    # from the quarter car's own matrices the numerators must come back as Table 2's:
+    # 283 s^2 + 124660 and -30292380 s^2 over 9720 s^4 + ..., relative degree 2, with the
+    # s^3 and s^1 terms (and Gd's s^0) exactly zero. Those are exactly zero for the stored
+    # matrices too (C B = 0; the s^1 term of Y/U is -(c1 + c2)(b1 + b2) + (c1 + c2)(b1 + b2)
+    # with c1 = fl(cs/ms), b1 = fl(1/ms), ...), and _ss_to_tf zeroes any coefficient below
+    # twice its rounding bound, so == 0 holds on any IEEE-754 machine.
+    car = QuarterCar()
+    A, B, E, C, _ = car.state_space()
+    col = B if which == "gp" else E
     p = plant_from_ss(A.tolist(), B.tolist(), C.tolist(), 0.0, E.tolist())
-    assert p.gp.relative_degree == 2
-    np.testing.assert_allclose(
-        p.gp.num / p.gp.den[0], np.array([283.0, 0, 124660]) / 9720, rtol=1e-9
-    )
+    tf = getattr(p, which)
+    assert tf.relative_degree == 2 and tf.num.size == 3
+    assert tf.den[0] == 1.0  # np.poly is monic
+    expected = np.array(table2) / 9720  # over Table 2's quartic made monic
+    # tolerance of each coefficient of s^(3-k): the computation's rounding bound (k (2n + 1)
+    # + 2n + 2 roundings, doubled, as in _ss_to_tf's docstring), plus k + 2 roundings of the
+    # data (each entry of A, B, E is a rounded quotient and every term of C N_k B is a product
+    # of k + 2 of them), plus the rounding of the expected quotient
+    n = 4
+    k = np.arange(1, n)
+    size = _leverrier_magnitudes(A, col, C)[1:]
+    m = k * (2 * n + 1) + 2 * n + 2
+    tol = (2 * _gamma(m) + _gamma(k + 2)) * size + U * np.abs(expected)
+    assert np.all(np.abs(tf.num - expected) <= tol), (tf.num - expected, tol)
+    assert np.all(tol < 1e-6 * np.max(np.abs(expected)))  # a bound that still says something
+    assert tf.num[1] == 0.0 and (which == "gp" or tf.num[2] == 0.0)
 
 
 def test_improper_tf_plant_is_rejected():

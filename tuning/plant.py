@@ -250,14 +250,61 @@ def plant_from_ss(
 
 
 def _ss_to_tf(A: Array, B: Array, C: Array, D: float) -> TransferFunction:
-    """Transfer function of a SISO realisation, by ``det(sI - A + B C) - det(sI - A)`` (Leverrier).
+    """Transfer function ``C (sI - A)⁻¹ B + D`` of a SISO realisation, with a rounding bound.
 
-    Numerical; terms below 1e-12 relative to the largest coefficient are set to zero so that
-    a later model inversion (IMC) does not see spurious high-order terms.
+    The denominator is ``det(sI - A)``, ``np.poly(A)`` (from the eigenvalues). The numerator is
+    ``C adj(sI - A) B + D det(sI - A)``, with ``adj(sI - A) = sum_k N_k s^(n-1-k)`` from the
+    Faddeev–Leverrier recurrence ``N_0 = I``, ``M_k = A N_(k-1)``, ``a_k = -tr(M_k)/k``,
+    ``N_k = M_k + a_k I``: products and sums only, no difference of two characteristic
+    polynomials (whose coefficients, 1.9e5 for the quarter car, dwarf the numerator's).
+
+    A coefficient is set to zero when it is not distinguishable from zero: when its magnitude
+    is at most its rounding bound. The coefficient ``C N_k B`` of ``s^(n-1-k)`` passes through
+    at most ``m_k = k (2n + 1) + 2n`` roundings on any path from the data (``n`` per dot product
+    or trace, whatever the summation order or FMA use; one per division by ``k`` and per
+    addition of ``a_k``), so its error is at most ``γ(m_k) |C| Ñ_k |B|`` (γ(m) = m u / (1 − m u),
+    u = 2⁻⁵³), where ``Ñ_k`` is the same recurrence run on magnitudes, ``Ñ_k = |A| Ñ_(k-1)
+    + tr(|A| Ñ_(k-1))/k I`` (IEEE-754 arithmetic on any CPU or BLAS; underflow ignored). The
+    bound used is twice that, which also covers the rounding of the bound's own computation
+    (all its terms are positive, so it is computed to within a factor 1 − γ(m_k) > 1/2). A
+    coefficient that is exactly zero for the given matrices, such as the s³ and s¹ terms of
+    the quarter car's ``Y/U``, is therefore zeroed on every machine, and one that is zeroed
+    is smaller than the computation can resolve. With ``D ≠ 0`` the term ``D det(sI - A)``
+    is added with two more roundings; the eigenvalue-based denominator's own error is not
+    part of the bound. Zeroing keeps a later model inversion (IMC) from seeing spurious
+    high-order terms.
+
+    Raises
+    ------
+    ConfigError
+        If the recurrence overflows (entries of the order of 1e300 and up).
     """
+    n = A.shape[0]
+    u = np.finfo(float).eps / 2
+    eye = np.eye(n)
+    absA, absB, absC = np.abs(A), np.abs(B), np.abs(C)
+    N, Nabs = eye, eye
+    strict = np.empty(n)  # C N_k B, coefficient of s^(n-1-k)
+    size = np.empty(n)  # |C| Ñ_k |B|
+    with np.errstate(over="ignore", invalid="ignore"):
+        for k in range(n):
+            strict[k] = C @ (N @ B)
+            size[k] = absC @ (Nabs @ absB)
+            if k == n - 1:
+                break
+            M, Mabs = A @ N, absA @ Nabs
+            N = M - (np.trace(M) / (k + 1)) * eye
+            Nabs = Mabs + (np.trace(Mabs) / (k + 1)) * eye
+    if not np.all(np.isfinite(size)):
+        raise ConfigError(
+            "plant.A, B, C, E overflow when forming the transfer function C adj(sI - A) B; "
+            "rescale the model (other units) so that its entries are smaller"
+        )
+    # roundings per coefficient of s^n, ..., s^0; + 2 for adding D det(sI - A)
+    m = np.concatenate(([0], np.arange(n) * (2 * n + 1) + 2 * n)) + 2
     den = np.poly(A)
-    num = np.poly(A - np.outer(B, C)) - den + D * den
-    scale = max(np.max(np.abs(num)), 1e-300)
-    num = np.where(np.abs(num) < 1e-12 * scale, 0.0, num)
+    num = np.concatenate(([0.0], strict)) + D * den
+    bound = 2.0 * m * u / (1.0 - m * u) * (np.concatenate(([0.0], size)) + np.abs(D * den))
+    num = np.where(np.abs(num) <= bound, 0.0, num)
     num = np.trim_zeros(num, "f")
     return TransferFunction(num if num.size else np.array([0.0]), den)
