@@ -114,7 +114,7 @@ class PID:
         if self.filter_n is not None and not (np.isfinite(self.filter_n) and self.filter_n > 0):
             raise ConfigError(f"filter_n must be > 0, or left out (got {self.filter_n!r})")
 
-    def block(self, K: Array, tau_v: float) -> Block:
+    def block(self, K: Array, tau_v: float | None) -> Block:
         """Realise controller + actuator for a batch of gains of one structure.
 
         Parameters
@@ -122,9 +122,12 @@ class PID:
         K : ndarray, shape (S, 3)
             Rows ``[kc, ti, td]``; all rows must share the structure (ti finite or all inf,
             td > 0 or all 0): `structure_groups` splits a mixed batch.
-        tau_v : float
-            Actuator time constant τv, s.
+        tau_v : float or None
+            Actuator time constant τv, s; None for no actuator lag (the controller alone,
+            which needs a derivative filter when there is a derivative).
         """
+        if tau_v is None:
+            return self._controller_block(np.asarray(K, dtype=float))
         K = np.asarray(K, dtype=float)
         S = K.shape[0]
         kc, ti, td = K[:, 0], K[:, 1], K[:, 2]
@@ -171,6 +174,45 @@ class PID:
             By[:, ja] += h * inv_v
         return Block(A, Br, By, C, Dr, Dy)
 
+    def _controller_block(self, K: Array) -> Block:
+        """The controller alone (no actuator): states [xi] [xf], output ``u``.
+
+        ``u = Kc (r − ym) + (Kc/τI) xi + Kc N (β r − ym − xf)``, with ``dxi/dt = r − ym`` and
+        ``τf dxf/dt = β r − ym − xf``, ``τf = τD/N``, β = 1 for a derivative on the error.
+        """
+        S = K.shape[0]
+        kc, ti, td = K[:, 0], K[:, 1], K[:, 2]
+        has_i = bool(np.isfinite(ti[0]))
+        has_d = bool(td[0] > 0)
+        if has_d and self.filter_n is None:
+            raise ConfigError(
+                "an ideal derivative needs an actuator lag to be realisable; give the PID a "
+                "derivative filter (filter_n, e.g. 10) or the loop an actuator"
+            )
+        beta = 1.0 if self.derivative == "error" else 0.0
+        nk = int(has_i) + int(has_d)
+        A = np.zeros((S, nk, nk))
+        Br = np.zeros((S, nk))
+        By = np.zeros((S, nk))
+        C = np.zeros((S, nk))
+        Dr = kc.copy()
+        Dy = -kc.copy()
+        if has_i:
+            Br[:, 0] = 1.0
+            By[:, 0] = -1.0
+            C[:, 0] = kc / ti
+        if has_d:
+            jf = nk - 1
+            tau_f = td / self.filter_n
+            g = kc * self.filter_n
+            A[:, jf, jf] = -1.0 / tau_f
+            Br[:, jf] = beta / tau_f
+            By[:, jf] = -1.0 / tau_f
+            C[:, jf] = -g
+            Dr += g * beta
+            Dy -= g
+        return Block(A, Br, By, C, Dr, Dy)
+
 
 def structure_groups(K: Array) -> list[Array]:
     """Indices of the rows of ``K`` (S, 3) grouped by PID structure (integral?, derivative?)."""
@@ -208,11 +250,14 @@ class IMC:
         if self.model not in ("loop", "plant"):
             raise ConfigError(f"model must be 'loop' or 'plant' (got {self.model!r})")
 
-    def zpk(self, gp: TransferFunction, tau_v: float, tau_m: float) -> tuple[Array, Array, float]:
+    def zpk(
+        self, gp: TransferFunction, tau_v: float | None, tau_m: float | None
+    ) -> tuple[Array, Array, float]:
         """Zeros, poles and gain of ``Gv·Gc`` (controller in series with the actuator).
 
         Built from the roots of the factors, so that the actuator (and, for ``model="loop"``,
-        the sensor) cancel exactly rather than numerically.
+        the sensor) cancel exactly rather than numerically. A lag that is None is absent:
+        it is neither in the model nor in series with the controller.
         """
         num = np.trim_zeros(gp.num, "f")
         den = np.trim_zeros(gp.den, "f")
@@ -222,7 +267,8 @@ class IMC:
                 "IMC needs a minimum-phase model: the plant has zeros with positive real part "
                 f"{plant_zeros[plant_zeros.real > 0]}; use a PID for this plant"
             )
-        rel = (den.size - 1) - (num.size - 1) + (2 if self.model == "loop" else 0)
+        lags = int(tau_v is not None) + int(tau_m is not None)
+        rel = (den.size - 1) - (num.size - 1) + (lags if self.model == "loop" else 0)
         r = rel if self.order is None else self.order
         if r < rel:
             raise ConfigError(
@@ -235,26 +281,28 @@ class IMC:
         zeros = np.roots(den)
         poles = np.concatenate([plant_zeros, filt_poles])
         gain = den[0] / (num[0] * self.lam**r)
-        if self.model == "loop":
+        if self.model == "loop" and tau_m is not None:
             # Gv·Gc = 1/(Gp·Gm·((λs+1)^r − 1)): the actuator cancels, the sensor adds a zero
             zeros = np.concatenate([zeros, [-1.0 / tau_m]])
             gain *= tau_m
-        else:
+        elif self.model == "plant" and tau_v is not None:
             # Gv·Gc = Gv/(Gp·((λs+1)^r − 1))
             poles = np.concatenate([poles, [-1.0 / tau_v]])
             gain /= tau_v
         return zeros, poles, float(gain)
 
     def transfer_function(
-        self, gp: TransferFunction, tau_v: float, tau_m: float
+        self, gp: TransferFunction, tau_v: float | None, tau_m: float | None
     ) -> TransferFunction:
         """``Gc`` itself (without the actuator), as polynomials, for reports and tests."""
         z, p, k = self.zpk(gp, tau_v, tau_m)
         num = np.real(np.poly(z)) * k
         den = np.real(np.poly(p))
-        return TransferFunction(np.polymul(num, [tau_v, 1.0]), den)
+        if tau_v is not None:
+            num = np.polymul(num, [tau_v, 1.0])
+        return TransferFunction(num, den)
 
-    def block(self, gp: TransferFunction, tau_v: float, tau_m: float) -> Block:
+    def block(self, gp: TransferFunction, tau_v: float | None, tau_m: float | None) -> Block:
         """Controller + actuator as one realisation (S = 1): a cascade of second-order sections."""
         z, p, k = self.zpk(gp, tau_v, tau_m)
         A, B, C, D = _cascade(_sections(z, p, k))

@@ -2,7 +2,9 @@
 
 Controller + actuator (a `Block`) drive the plant; the sensor ``Gm = 1/(τm s + 1)`` closes the
 loop: ``e = r − ym``. The closed loop of each candidate has inputs ``w = [r, road]`` and two
-outputs, the displacement ``y`` (m) and the actuator force ``u`` (N).
+outputs, the plant output ``y`` (m for the suspension) and the control input ``u`` (N).
+A loop may have no actuator lag (the controller drives the plant directly) and no sensor lag
+(``ym = y``); a plant with feedthrough then closes an algebraic loop, solved exactly.
 """
 
 from __future__ import annotations
@@ -45,30 +47,49 @@ class Loop:
 
     Parameters
     ----------
-    plant : LinearPlant
-    tau_v : float
-        Actuator time constant τv, s (``Gv = 1/(τv s + 1)``; the paper: 10).
-    tau_m : float
-        Sensor time constant τm, s (``Gm = 1/(τm s + 1)``; the paper: 30).
+    plant : LinearPlant, or a python-control ``TransferFunction`` / ``StateSpace``
+        A SISO continuous-time python-control system is converted with
+        `tuning.interop.plant_from_control`.
+    tau_v : float or None
+        Actuator time constant τv, s (``Gv = 1/(τv s + 1)``; the paper: 10); None for no
+        actuator lag.
+    tau_m : float or None
+        Sensor time constant τm, s (``Gm = 1/(τm s + 1)``; the paper: 30); None for no sensor
+        lag (``ym = y``).
     """
 
     plant: LinearPlant
-    tau_v: float = 10.0
-    tau_m: float = 30.0
+    tau_v: float | None = 10.0
+    tau_m: float | None = 30.0
 
     def __post_init__(self) -> None:
+        if not isinstance(self.plant, LinearPlant):
+            from tuning.interop import plant_from_control
+
+            object.__setattr__(self, "plant", plant_from_control(self.plant))
         for key, value in (("actuator.tau", self.tau_v), ("sensor.tau", self.tau_m)):
-            if not (np.isfinite(value) and value > 0):
-                raise ConfigError(f"{key} must be a finite time constant > 0, s (got {value!r})")
+            if value is None:
+                continue
+            if isinstance(value, bool) or not (
+                isinstance(value, int | float | np.floating) and np.isfinite(value) and value > 0
+            ):
+                raise ConfigError(
+                    f"{key} must be a finite time constant > 0, s, or None for none (got {value!r})"
+                )
 
     def path(self) -> TransferFunction:
         """The whole path ``Gv·Gp·Gm`` seen by the controller, exact polynomials."""
         gp = self.plant.gp
-        den = np.polymul(np.polymul(gp.den, [self.tau_v, 1.0]), [self.tau_m, 1.0])
-        return TransferFunction(gp.num.copy(), den)
+        den = gp.den
+        for tau in (self.tau_v, self.tau_m):
+            if tau is not None:
+                den = np.polymul(den, [tau, 1.0])
+        return TransferFunction(gp.num.copy(), np.asarray(den, dtype=float))
 
     def closed(self, block: Block) -> Batch:
         """The closed loop for every candidate of a block; states [plant, block, sensor]."""
+        if self.tau_m is None:
+            return self._closed_direct(block)
         p = self.plant
         S, nk = block.size, block.A.shape[1]
         npl = p.n_states
@@ -94,6 +115,39 @@ class Loop:
         A[:, im, :] = Cy / self.tau_m
         A[:, im, im] -= 1.0 / self.tau_m
         B[:, im, :] = Dy / self.tau_m
+        return Batch(A, B, Cy, Dy, Cu, Du)
+
+    def _closed_direct(self, block: Block) -> Batch:
+        """The closed loop without a sensor lag (``ym = y``); states [plant, block].
+
+        ``u = Cb xb + Dr r + Dy y`` and ``y = C x + D u`` give ``u = k (Dy C x + Cb xb + Dr r)``
+        with ``k = 1/(1 − Dy D)``; a candidate with ``Dy D = 1`` has no solution (an ill-posed
+        loop) and gets non-finite matrices, which the simulator flags as unstable.
+        """
+        p = self.plant
+        S, nk = block.size, block.A.shape[1]
+        npl = p.n_states
+        n = npl + nk
+        with np.errstate(divide="ignore", invalid="ignore"):
+            k = 1.0 / (1.0 - block.Dy * p.D)
+        Cu = np.zeros((S, n))
+        Cu[:, :npl] = (k * block.Dy)[:, None] * p.C
+        Cu[:, npl:] = k[:, None] * block.C
+        Du = np.zeros((S, 2))
+        Du[:, 0] = k * block.Dr
+        Cy = p.D * Cu
+        Cy[:, :npl] += p.C
+        Dy = p.D * Du
+        A = np.zeros((S, n, n))
+        B = np.zeros((S, n, 2))
+        A[:, :npl, :npl] = p.A
+        A[:, :npl, :] += p.B[None, :, None] * Cu[:, None, :]
+        B[:, :npl, :] = p.B[None, :, None] * Du[:, None, :]
+        B[:, :npl, 1] += p.E
+        A[:, npl:, npl:] += block.A
+        A[:, npl:, :] += block.By[:, :, None] * Cy[:, None, :]
+        B[:, npl:, :] = block.By[:, :, None] * Dy[:, None, :]
+        B[:, npl:, 0] += block.Br
         return Batch(A, B, Cy, Dy, Cu, Du)
 
     def open(self) -> Batch:

@@ -3,17 +3,21 @@
 from __future__ import annotations
 
 import json
-import os
-import tempfile
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field, fields
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from tuning.controllers import Gains
+from tuning.checkpoint import write_atomic
+from tuning.controllers import PID, Gains
 from tuning.errors import ConfigError
+
+if TYPE_CHECKING:
+    import control as ct
+
+    from tuning.loop import Loop
 
 PACKAGES = ("tuning", "numpy", "scipy", "control", "deap", "joblib", "optuna", "numba")
 
@@ -59,6 +63,9 @@ class Result:
     interrupted : bool
         True for the best-so-far result of a run stopped by a signal.
     versions : dict
+    loop : Loop or None
+        The loop that was tuned (not written to ``result.json``; a result read back from a
+        file has it when it came through `tuning.session.resume`).
     """
 
     tuner: str
@@ -77,24 +84,79 @@ class Result:
     config_digest: str = ""
     interrupted: bool = False
     versions: dict[str, str] = field(default_factory=package_versions, repr=False)
+    loop: Loop | None = field(default=None, repr=False, compare=False)
 
     def to_dict(self) -> dict[str, Any]:
-        """A JSON-safe dict of everything (inf written as None)."""
-        d = asdict(self)
+        """A JSON-safe dict of everything but the loop (inf written as None)."""
+        d = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "loop"}
         d["gains"] = self.gains.to_dict()
         return _json_safe(d)
 
     def write(self, directory: Path) -> Path:
         """Write ``result.json`` into ``directory`` atomically; returns its path."""
-        directory.mkdir(parents=True, exist_ok=True)
-        path = directory / "result.json"
-        fd, tmp = tempfile.mkstemp(dir=directory, prefix=".result-", suffix=".tmp")
-        with os.fdopen(fd, "w") as f:
-            json.dump(self.to_dict(), f, indent=1)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
+        path = Path(directory) / "result.json"
+        write_atomic(path, json.dumps(self.to_dict(), indent=1))
         return path
+
+    @classmethod
+    def load(cls, path: str | Path) -> Result:
+        """A result read back from ``result.json`` (or the directory holding it).
+
+        Costs written as None (non-finite) come back as inf; the loop is not in the file.
+        """
+        p = Path(path)
+        if p.is_dir():
+            p = p / "result.json"
+        try:
+            d = json.loads(p.read_text(encoding="utf-8"))
+            g = d["gains"]
+            known = {f.name for f in fields(cls)} - {"loop", "gains", "cost"}
+            kwargs = {k: v for k, v in d.items() if k in known}
+            cost = d.get("cost")
+            return cls(
+                gains=Gains(float(g["kc"]), g.get("ti"), g.get("td")),
+                cost=float("inf") if cost is None else float(cost),
+                **kwargs,
+            )
+        except FileNotFoundError as exc:
+            raise ConfigError(
+                f"result file {str(p)!r} not found (written by tuning tune --out DIR)"
+            ) from exc
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise ConfigError(f"result file {str(p)!r} is not a tuning result: {exc}") from exc
+
+    @property
+    def pid(self) -> PID:
+        """The structure of the tuned PID (derivative filter, what the derivative acts on)."""
+        return PID(self.structure.get("derivative", "error"), self.structure.get("filter_n"))
+
+    def controller(self) -> ct.TransferFunction:
+        """The tuned PID as a python-control transfer function, in its structure.
+
+        See `tuning.interop.pid_transfer_function`: SISO ``U/E`` with the derivative on the
+        error, the 1×2 system from ``[r, y]`` to ``u`` with the derivative on the measurement.
+        """
+        from tuning.interop import pid_transfer_function
+
+        return pid_transfer_function(self.gains, self.pid)
+
+    def closed_loop(self, loop: Loop | None = None) -> ct.StateSpace:
+        """The tuned closed loop, set-point ``r`` to outputs ``y`` and ``u``, as python-control.
+
+        Parameters
+        ----------
+        loop : Loop, optional
+            The loop to close (default: the loop that was tuned, `loop`).
+        """
+        from tuning.interop import closed_loop
+
+        loop = loop or self.loop
+        if loop is None:
+            raise ConfigError(
+                "this result does not carry its loop (it was read from a file): pass the loop, "
+                "e.g. result.closed_loop(tuning.load('configs/paper.toml').loop)"
+            )
+        return closed_loop(loop, self.pid, self.gains)
 
 
 def _json_safe(x: Any) -> Any:
@@ -113,17 +175,5 @@ def _json_safe(x: Any) -> Any:
 
 def load_gains(path: str | Path) -> tuple[str, Gains, dict[str, Any]]:
     """Tuner name, gains and PID structure of a ``result.json`` (or a directory holding one)."""
-    p = Path(path)
-    if p.is_dir():
-        p = p / "result.json"
-    try:
-        d = json.loads(p.read_text())
-        g = d["gains"]
-        gains = Gains(float(g["kc"]), g.get("ti"), g.get("td"))
-        return str(d.get("tuner", "tuned")), gains, dict(d.get("structure") or {})
-    except FileNotFoundError as exc:
-        raise ConfigError(
-            f"result file {str(p)!r} not found (written by tuning tune --out DIR)"
-        ) from exc
-    except (ValueError, KeyError, TypeError) as exc:
-        raise ConfigError(f"result file {str(p)!r} is not a tuning result: {exc}") from exc
+    r = Result.load(path)
+    return r.tuner, r.gains, dict(r.structure)

@@ -50,7 +50,12 @@ def _wrap(name: str, obj: Any) -> Any:
             obj.name = name
         return obj
     if callable(obj) and not inspect.isclass(obj):
-        return lambda **options: _FunctionTuner(obj, name, **options)
+
+        def factory(**options: Any) -> _FunctionTuner:
+            return _FunctionTuner(obj, name, **options)
+
+        factory.__wrapped__ = obj  # type: ignore[attr-defined]  (tuning list reads its doc)
+        return factory
     raise ConfigError(
         f"tuner plugin {name!r} must be a class with a tune(problem, rng) method or a function"
     )
