@@ -1,51 +1,64 @@
-"""A progress bar on stderr for tuning runs (only on a terminal)."""
+"""A progress bar on stderr for tuning runs (only on a terminal), drawn by tqdm."""
 
 from __future__ import annotations
 
+import math
 import sys
-import time
-from typing import TextIO
+from typing import Any, TextIO
+
+from tqdm import tqdm
+
+#: evaluations done of the budget, elapsed time, ETA, rate, then the postfix (best cost)
+BAR_FORMAT = "{l_bar}{bar}| {n_fmt}/{total_fmt} evals [{elapsed}<{remaining}, {rate_fmt}{postfix}]"
 
 
 class ProgressBar:
-    """Listener of a `Problem`: evaluations, best cost so far and rate, redrawn in place.
+    """Listener of a `Problem`: evaluations, elapsed time, ETA and the best cost so far.
+
+    Called as ``bar(problem)`` after each evaluated batch (it reads ``problem.n_evals`` and
+    ``problem.best_cost``); `close` ends the line. Nothing is drawn unless ``stream`` is a
+    terminal, so logs and pipes stay clean.
 
     Parameters
     ----------
     total : int
         The evaluation budget.
     stream : file, optional
-        Where to draw (stderr); nothing is drawn unless it is a terminal.
+        Where to draw (default: stderr).
+    min_interval : float, optional
+        Least time between two redraws, s (tqdm's ``mininterval``); the last state is always
+        drawn by `close`.
     """
 
     def __init__(self, total: int, stream: TextIO | None = None, min_interval: float = 0.1) -> None:
         self.total = total
         self.stream = stream or sys.stderr
         self.enabled = bool(getattr(self.stream, "isatty", lambda: False)())
-        self.t0 = time.perf_counter()
-        self.last = 0.0
-        self.min_interval = min_interval
+        self._bar: tqdm | None = None
+        if self.enabled:
+            self._bar = tqdm(
+                total=total,
+                file=self.stream,
+                unit="eval",
+                mininterval=min_interval,
+                miniters=1,
+                dynamic_ncols=True,
+                bar_format=BAR_FORMAT,
+                leave=True,
+            )
 
-    def __call__(self, problem) -> None:
-        """Redraw after a batch (at most every ``min_interval`` seconds, and at the end)."""
-        if not self.enabled:
+    def __call__(self, problem: Any) -> None:
+        """Advance to ``problem.n_evals`` and show ``problem.best_cost`` (after a batch)."""
+        if self._bar is None:
             return
-        now = time.perf_counter()
-        done = problem.n_evals
-        if now - self.last < self.min_interval and done < self.total:
-            return
-        self.last = now
-        frac = done / self.total
-        bar = "#" * int(30 * frac)
-        rate = done / max(now - self.t0, 1e-9)
-        self.stream.write(
-            f"\r[{bar:<30}] {done}/{self.total} evals  best {problem.best_cost:.6g}  {rate:,.0f}/s"
+        best = float(problem.best_cost)
+        self._bar.set_postfix_str(
+            f"best {best:.6g}" if math.isfinite(best) else "best —", refresh=False
         )
-        self.stream.flush()
+        self._bar.update(max(0, int(problem.n_evals) - self._bar.n))
 
     def close(self) -> None:
-        """End the line."""
-        if self.enabled and self.last:
-            self.stream.write("\n")
-            self.stream.flush()
-            self.last = 0.0
+        """Draw the final state and end the line (idempotent)."""
+        if self._bar is not None:
+            self._bar.close()
+            self._bar = None
