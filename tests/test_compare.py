@@ -44,10 +44,10 @@ def test_summary_counts_evaluations_to_within_one_percent():
     (g,) = compare.summarise(recs)
     assert g["best_cost"] == 1.0
     a, b = g["tuners"]["a"], g["tuners"]["b"]
-    assert a["reached_1pct"] == "1/2" and a["evals_to_1pct_median"] == 3.0
+    assert a["reached_1pct"] == 1 and a["seeds"] == 2 and a["evals_to_1pct_median"] == 3.0
     assert a["time_to_1pct_s_median"] == pytest.approx(0.3)
     assert a["cost_median"] == pytest.approx((1.0 + 1.02) / 2)
-    assert b["reached_1pct"] == "1/1" and b["evals_to_1pct_median"] == 1.0
+    assert b["reached_1pct"] == 1 and b["seeds"] == 1 and b["evals_to_1pct_median"] == 1.0
 
 
 def test_plan_gives_rules_one_seed():

@@ -134,7 +134,13 @@ def running_min(costs: list[float | None]) -> np.ndarray:
 
 
 def summarise(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """Per scenario × objective × tuner: cost median and spread, best gains, time to 1 %."""
+    """Per scenario × objective × tuner: cost median and spread, best gains, time to 1 %.
+
+    Each tuner's row holds ``seeds`` (its runs: 1 for a deterministic rule) and
+    ``reached_1pct`` (how many of those runs came within `WITHIN` of the best cost any tuner
+    found), both ints, and the median evaluations and seconds those runs took to get there
+    (None if none did).
+    """
     groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
     for rec in records:
         groups.setdefault((rec["scenario"], rec["objective"]), []).append(rec)
@@ -167,7 +173,7 @@ def summarise(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
                 "structure": best["structure"],
                 "n_evals_median": float(np.median([r["n_evals"] for r in rs])),
                 "wall_time_s_median": float(np.median([r["wall_time_s"] for r in rs])),
-                "reached_1pct": f"{len(evals_to)}/{len(rs)}",
+                "reached_1pct": len(evals_to),
                 "evals_to_1pct_median": float(np.median(evals_to)) if evals_to else None,
                 "time_to_1pct_s_median": float(np.median(time_to)) if time_to else None,
             }
