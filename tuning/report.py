@@ -1,18 +1,27 @@
-"""Reports of simulated controllers: text tables like the paper's Tables 4–5, JSON, PNG figures."""
+"""Reports of simulated controllers: text tables like the paper's Tables 4–5, JSON, PNG figures.
+
+Every table and figure takes ``units``, a `tuning.units.Units` (default: the paper's suspension,
+m and N), and writes the units of its columns and axes from it. Numbers in the text are printed
+by `sig` (significant digits, see there).
+"""
 
 from __future__ import annotations
 
 import math
+import numbers
 import warnings
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from tuning.controllers import Gains
+from tuning.errors import ConfigError
 from tuning.problem import PENALTY
 from tuning.scenario import Scenario
 from tuning.simulate import CRITERIA, Response
+from tuning.units import SUSPENSION, Units
 
 #: JSON/report keys of a closed-loop controller, in order (see the README)
 JSON_KEYS = CRITERIA
@@ -64,10 +73,91 @@ def gains_json(gains: Gains | None) -> dict[str, Any]:
     return {} if gains is None else gains.to_dict()
 
 
-def _fmt(x: float | None, spec: str) -> str:
-    if x is None or not math.isfinite(x):
+# ---- numbers, units and headings -------------------------------------------------------------
+
+#: significant digits of gains, integrals and costs in the text tables (as the paper's tables)
+DIGITS = 5
+#: significant digits of times, overshoots and forces (crossing times are interpolated between
+#: samples: more digits would not mean more)
+SHORT = 4
+
+
+def sig(x: float | None, digits: int = DIGITS) -> str:
+    """A number for a text table, rounded to ``digits`` significant digits.
+
+    The rule: fixed-point for 10⁻³ ≤ |x| < 10⁹ (after rounding), trailing zeros dropped, with
+    thousands separators from 10,000 on; scientific notation outside that range. With the
+    default 5 digits: 1.41 → ``1.41``, 40.0 → ``40``, 2191.4 → ``2191.4``, 19539.2 →
+    ``19,539``, 197000 → ``197,000``, 0.00084489 → ``8.4489e-4``, 1e10 → ``1e10``; 0 → ``0``;
+    None, inf and NaN (undefined, never settles, unstable) → ``—``.
+
+    Parameters
+    ----------
+    x : float or None
+    digits : int, optional
+        Significant digits, >= 1.
+
+    Returns
+    -------
+    str
+    """
+    if x is None:
         return "—"
-    return format(x, spec)
+    x = float(x)
+    if not math.isfinite(x):
+        return "—"
+    if x == 0:
+        return "0"
+    mantissa, _, exponent = f"{x:.{digits - 1}e}".partition("e")
+    exp = int(exponent)  # the decimal exponent after rounding to `digits`
+    if -3 <= exp < 9:
+        decimals = max(digits - 1 - exp, 0)
+        s = format(x, f"{',' if exp >= 4 else ''}.{decimals}f")
+        return s.rstrip("0").rstrip(".") if decimals else s
+    if "." in mantissa:
+        mantissa = mantissa.rstrip("0").rstrip(".")
+    return f"{mantissa}e{exp}"
+
+
+def _with_unit(label: str, unit: str) -> str:
+    """A table header: ``"ISE m²·s"``, or the label alone for a dimensionless quantity."""
+    return f"{label} {unit}" if unit else label
+
+
+def _axis_label(name: str, unit: str) -> str:
+    """A plot axis label: ``"actuator force, N"``, or the name alone when dimensionless."""
+    return f"{name}, {unit}" if unit else name
+
+
+def _signal_names(units: Units) -> tuple[str, str, str, str, str]:
+    """Names in figures: titles and axis names of y and u, and the disturbance input's name.
+
+    The suspension's own names (displacement Zs − Zus, actuator force, road Zo) for
+    `tuning.units.SUSPENSION`; output y, control input u and "disturbance" for any other units.
+    """
+    if units == SUSPENSION:
+        return "displacement", "Zs − Zus", "actuator force", "actuator force", "road Zo"
+    return "output", "y", "control input", "u", "disturbance"
+
+
+def cost_unit(objective: Any, units: Units) -> str | None:
+    """Unit of an objective's cost: a criterion's unit (ISE: m²·s), None when not known."""
+    if isinstance(objective, str) and objective in CRITERIA:
+        return units.of(objective)
+    return None
+
+
+def heading(scenario: Scenario) -> str:
+    """``"scenario NAME: description"``, saying "(open loop)" unless the description does.
+
+    The description of an open-loop scenario often starts with "open loop"
+    (``configs/paper.toml``, scenarios A–D); it is then not said twice.
+    """
+    desc = scenario.description.strip()
+    tag = ""
+    if scenario.open_loop and not desc.lower().replace("-", " ").startswith("open loop"):
+        tag = " (open loop)"
+    return f"scenario {scenario.name}{tag}" + (f": {desc}" if desc else "")
 
 
 def _table(header: list[str], rows: list[list[str]]) -> str:
@@ -87,47 +177,75 @@ def _table(header: list[str], rows: list[list[str]]) -> str:
     return "\n".join(out)
 
 
+def _gain(x: float | None) -> str:
+    """A gain for a table: ``-`` for a term the controller does not have (None)."""
+    return "-" if x is None else sig(x)
+
+
+#: an error within this many ulps of the set-point is the rounding of r − y(∞): printed as 0
+SS_ERROR_ULPS = 16
+
+
+def _ss_error(e: float | None, r_scale: float) -> str:
+    """The steady-state error ``r − y(∞)``; 0 when it is below the rounding of r.
+
+    For a loop with integral action ``y(∞) = r`` exactly, but the static gain computed in
+    float64 leaves a few ulps of ``r`` (e.g. −1.4·10⁻¹⁷ m for r = 0.05 m): any error within
+    `SS_ERROR_ULPS` ulps of the largest set-point ``r_scale`` is printed as 0.
+    """
+    if e is not None and math.isfinite(e) and abs(e) <= SS_ERROR_ULPS * np.spacing(r_scale):
+        return "0"
+    return sig(e)
+
+
+# ---- closed- and open-loop tables ------------------------------------------------------------
+
+
 def closed_loop_tables(
-    scenario: Scenario, results: dict[str, tuple[Gains | None, Response]]
+    scenario: Scenario,
+    results: Mapping[str, tuple[Gains | None, Response]],
+    *,
+    units: Units = SUSPENSION,
 ) -> str:
     """Two text tables: gains and step metrics (Tables 3–4), then integrals (Table 5).
 
-    The second table also holds the peak actuator force and whether the loop is stable.
+    The second table also holds the peak |u| and whether the loop is stable.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    results : mapping of str to (Gains or None, Response)
+        Controller name → its gains (None for an IMC) and its one-candidate response.
+    units : Units, optional
+        Units of y and u, for the headers (default: the suspension, m and N).
     """
     rows1, rows2 = [], []
-    for name, (gains, resp) in results.items():
+    for name, (g, resp) in results.items():
         m = metrics(resp)
-        g = gains
+        r_scale = float(np.max(np.abs(resp.r))) if resp.r.size else 0.0
         rows1.append(
             [
                 name,
-                f"{g.kc:,.0f}" if g else "IMC",
-                _fmt(g.ti, ".4g") if g and g.ti else "-",
-                _fmt(g.td, ".4g") if g and g.td else "-",
-                _fmt(m["overshoot"], ".1f"),
-                _fmt(m["peak_time"], ".2f"),
-                _fmt(m["rise_time"], ".2f"),
-                _fmt(m["rise_time_first"], ".2f"),
-                _fmt(m["settling_time"], ".2f"),
-                _fmt(m["steady_state_error"], ".5f"),
+                sig(g.kc) if g else "IMC",
+                _gain(g.ti) if g else "-",
+                _gain(g.td) if g else "-",
+                sig(m["overshoot"], SHORT),
+                sig(m["peak_time"], SHORT),
+                sig(m["rise_time"], SHORT),
+                sig(m["rise_time_first"], SHORT),
+                sig(m["settling_time"], SHORT),
+                _ss_error(m["steady_state_error"], r_scale),
             ]
         )
         rows2.append(
-            [
-                name,
-                _fmt(m["ise"], ".5g"),
-                _fmt(m["iae"], ".5g"),
-                _fmt(m["itse"], ".5g"),
-                _fmt(m["itae"], ".5g"),
-                _fmt(m["max_force"], ",.0f"),
-                "yes" if m["stable"] else "NO",
-            ]
+            [name, *(sig(m[k]) for k in ("ise", "iae", "itse", "itae"))]
+            + [sig(m["max_force"], SHORT)]
+            + ["yes" if m["stable"] else "NO"]
         )
-    head = f"scenario {scenario.name}: {scenario.description}".rstrip(": ")
     t1 = _table(
         [
             "controller",
-            "Kc",
+            _with_unit("Kc", units.kc),
             "τI s",
             "τD s",
             "overshoot %",
@@ -135,93 +253,311 @@ def closed_loop_tables(
             "rise 10-90 s",
             "rise to r s",
             "settling ±5% s",
-            "ss error m",
+            _with_unit("ss error", units.y),
         ],
         rows1,
     )
     t2 = _table(
-        ["controller", "ISE m²s", "IAE m·s", "ITSE m²s²", "ITAE m·s²", "max |u| N", "stable"],
+        [
+            "controller",
+            _with_unit("ISE", units.of("ise")),
+            _with_unit("IAE", units.of("iae")),
+            _with_unit("ITSE", units.of("itse")),
+            _with_unit("ITAE", units.of("itae")),
+            _with_unit("max |u|", units.u),
+            "stable",
+        ],
         rows2,
     )
-    return f"{head}\n\n{t1}\n\n{t2}\n"
+    return f"{heading(scenario)}\n\n{t1}\n\n{t2}\n"
 
 
-def open_loop_table(scenario: Scenario, resp: Response) -> str:
-    """A one-row table for an open-loop scenario."""
+def open_loop_table(scenario: Scenario, resp: Response, *, units: Units = SUSPENSION) -> str:
+    """A one-row table for an open-loop scenario: peak of y, its time, y(T), the static value."""
     m = open_loop_metrics(resp)
-    head = f"scenario {scenario.name} (open loop): {scenario.description}"
+    output = "y = Zs − Zus" if units == SUSPENSION else "y"
     t = _table(
-        ["output", "peak m", "peak time s", "y(T) m", "static value m"],
+        [
+            "output",
+            _with_unit("peak", units.y),
+            "peak time s",
+            _with_unit("y(T)", units.y),
+            _with_unit("static value", units.y),
+        ],
         [
             [
-                "y = Zs - Zus",
-                _fmt(m["peak"], ".4f"),
-                _fmt(m["peak_time"], ".2f"),
-                _fmt(m["final_value"], ".4f"),
-                _fmt(m["steady_state"], ".4f"),
+                output,
+                sig(m["peak"]),
+                sig(m["peak_time"], SHORT),
+                sig(m["final_value"]),
+                sig(m["steady_state"]),
             ]
         ],
     )
-    return f"{head}\n\n{t}\n"
+    return f"{heading(scenario)}\n\n{t}\n"
+
+
+# ---- time windows of the figures -------------------------------------------------------------
+
+#: the ±band, as a fraction, that a response must stay in to count as settled (zoom windows)
+SETTLE_BAND = 0.05
+#: a zoom panel is drawn only when its window is at most this fraction of the horizon
+ZOOM_MAX_FRACTION = 1 / 3
+
+
+def _check_tmax(tmax: float | None, horizon: float) -> float | None:
+    """``tmax`` as a float, at most the horizon; ConfigError unless a finite time > 0."""
+    if tmax is None:
+        return None
+    if (
+        isinstance(tmax, bool)
+        or not isinstance(tmax, numbers.Real)
+        or not math.isfinite(tmax)
+        or tmax <= 0
+    ):
+        raise ConfigError(f"tmax must be a time > 0, s, e.g. 10 (got {tmax!r})")
+    return min(float(tmax), float(horizon))
+
+
+def _first_input_change(resp: Response) -> int:
+    """Index of the first sample where an input (set-point, road, force) changes; K+1: none."""
+    cols = [resp.r, resp.road] + ([resp.force] if resp.force is not None else [])
+    w = np.column_stack(cols)
+    k = np.flatnonzero(np.any(w[1:] != w[0], axis=1))
+    return int(k[0]) + 1 if k.size else w.shape[0]
+
+
+def _settling(t: np.ndarray, y: np.ndarray, ref: float, band: float) -> float:
+    """First time after which ``|y − ref| <= band`` to the end of ``y``; inf if it never is."""
+    out = np.flatnonzero(np.abs(y - ref) > band)
+    if not out.size:
+        return float(t[0])
+    return math.inf if out[-1] == y.size - 1 else float(t[out[-1] + 1])
+
+
+def _usable(window: float, t: np.ndarray) -> float | None:
+    """``window`` if a zoom of that width helps: at least 10 steps, at most a third of the view."""
+    dt = float(t[1] - t[0]) if t.size > 1 else 0.0
+    if math.isfinite(window) and 10 * dt <= window <= ZOOM_MAX_FRACTION * float(t[-1]):
+        return float(window)
+    return None
+
+
+def closed_loop_zoom(responses: list[Response]) -> float | None:
+    """End of the early-transient window of a closed-loop figure, s; None: no zoom needed.
+
+    Measured on the samples before the first change of any input after t = 0 (the whole
+    horizon when the inputs are constant): for each plotted controller its settling time
+    (into ±5 % of the set-point, or of the peak |y| when the set-point is 0) and its peak
+    time (largest deviation in the direction of the set-point). The window is
+    ``min(2 × the shortest settling time, 3 × the longest peak time)``: the whole transient
+    of the fastest controller and the first peak of every controller, unless the fastest
+    one settles before the slowest one peaks. No zoom when that window is shorter than
+    10 steps or longer than a third of the horizon (the full view already shows it).
+    """
+    t = responses[0].t
+    kd = _first_input_change(responses[0])
+    settle, peak = [], []
+    for resp in responses:
+        y = resp.y[0, :kd]
+        if kd < 2 or not np.all(np.isfinite(y)):  # an unstable loop has no transient to show
+            continue
+        ref = float(resp.r[kd - 1])
+        band = SETTLE_BAND * (abs(ref) if ref else float(np.max(np.abs(y))))
+        settle.append(_settling(t[:kd], y, ref, band))
+        peak.append(float(t[int(np.argmax(np.sign(ref) * y if ref else np.abs(y)))]))
+    if not peak:
+        return None
+    return _usable(min(2 * min(settle), 3 * max(peak)), t)
+
+
+def open_loop_zoom(resp: Response) -> float | None:
+    """End of the early-transient window of an open-loop figure, s; None: no zoom needed.
+
+    On the samples before the first change of an input after t = 0: twice the time y takes
+    to settle into ±5 % of its largest deviation from its value just before that change
+    (or at the horizon). Same limits as `closed_loop_zoom`.
+    """
+    t = resp.t
+    kd = _first_input_change(resp)
+    y = resp.y[0, :kd]
+    if kd < 2 or not np.all(np.isfinite(y)):
+        return None
+    ref = float(y[-1])
+    band = SETTLE_BAND * float(np.max(np.abs(y - ref)))
+    if band == 0:  # nothing happens before the first change
+        return None
+    return _usable(2 * _settling(t[:kd], y, ref, band), t)
+
+
+# ---- figures ---------------------------------------------------------------------------------
 
 
 def plot_closed_loop(
     directory: Path,
     scenario: Scenario,
     groups: list[list[str]],
-    results: dict[str, tuple[Gains | None, Response]],
+    results: Mapping[str, tuple[Gains | None, Response]],
+    *,
+    units: Units = SUSPENSION,
+    tmax: float | None = None,
 ) -> list[Path]:
-    """PNG figures like the paper's Figures 8–13: (a) displacement, (b) actuator force.
+    """PNG figures like the paper's Figures 8–13: (a) output y, (b) control input u.
 
     One figure per group of controllers; a group whose controllers were not simulated is
-    skipped. Returns the files written.
+    skipped. Without ``tmax`` the figure shows the whole horizon and, beside it, the early
+    transient (the window of `closed_loop_zoom`, shaded in the full view) when the full view
+    squashes it. With ``tmax`` it shows 0 ≤ t ≤ tmax only (at most the horizon).
+
+    Parameters
+    ----------
+    directory : Path
+        Where to write ``scenario-NAME-groupI.png`` (created if missing).
+    scenario : Scenario
+    groups : list of list of str
+        Controller names per figure; ``[]``: one figure of every controller.
+    results : mapping of str to (Gains or None, Response)
+        Responses simulated with trajectories.
+    units : Units, optional
+        Units of y and u, for the axis labels (default: the suspension, m and N).
+    tmax : float, optional
+        End of the time axis, s (> 0).
+
+    Returns
+    -------
+    list of Path
+        The files written.
     """
     plt = pyplot()
 
+    tmax = _check_tmax(tmax, scenario.horizon)
     directory.mkdir(parents=True, exist_ok=True)
     groups = [[n for n in g if n in results] for g in groups] or [list(results)]
     groups = [g for g in groups if g]
+    ytitle, yname, utitle, uname, dname = _signal_names(units)
     written = []
     for gi, group in enumerate(groups, 1):
-        fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
-        t = next(iter(results.values()))[1].t
-        for name in group:
-            resp = results[name][1]
-            ax1.plot(t, resp.y[0], label=name, lw=1.2)
-            ax2.plot(t, resp.u[0], label=name, lw=1.2)
-        ax1.plot(t, resp.r, "k--", lw=0.8, label="set-point")
-        if np.any(resp.road):
-            ax1.plot(t, resp.road, color="0.6", lw=0.8, label="road Zo")
-        ax1.set_ylabel("Zs − Zus, m")
-        ax1.set_title(f"(a) displacement, scenario {scenario.name}")
-        ax1.legend(loc="best", fontsize=8)
-        ax2.set_ylabel("actuator force, N")
-        ax2.set_xlabel("t, s")
-        ax2.set_title("(b) actuator force")
+        resps = [results[n][1] for n in group]
+        t = resps[0].t
+        zoom = None if tmax is not None else closed_loop_zoom(resps)
+        ends = [tmax if tmax is not None else float(t[-1])] + ([zoom] if zoom else [])
+        fig, axes = plt.subplots(
+            2,
+            len(ends),
+            figsize=(8 if len(ends) == 1 else 13, 7),
+            sharex="col",
+            squeeze=False,
+            gridspec_kw={"width_ratios": [3, 2][: len(ends)]},
+        )
+        for c, end in enumerate(ends):
+            k = int(np.searchsorted(t, end, side="right"))
+            ax_y, ax_u = axes[0, c], axes[1, c]
+            for name, resp in zip(group, resps, strict=True):
+                ax_y.plot(t[:k], resp.y[0, :k], label=name, lw=1.2)
+                ax_u.plot(t[:k], resp.u[0, :k], label=name, lw=1.2)
+            ax_y.plot(t[:k], resps[0].r[:k], "k--", lw=0.8, label="set-point")
+            if np.any(resps[0].road):
+                ax_y.plot(t[:k], resps[0].road[:k], color="0.6", lw=0.8, label=dname)
+            for ax in (ax_y, ax_u):
+                ax.set_xlim(0, end)
+                ax.grid(alpha=0.3)
+                if c == 0 and zoom:
+                    ax.axvspan(0, zoom, color="0.92", zorder=0)
+            ax_u.set_xlabel("t, s")
+        axes[0, 0].set_title(f"(a) {ytitle} {yname}" if ytitle != yname else f"(a) {ytitle}")
+        axes[1, 0].set_title(f"(b) {utitle}")
+        if zoom:
+            axes[0, 1].set_title(f"(a) first {sig(zoom, 3)} s (shaded at left)")
+            axes[1, 1].set_title(f"(b) first {sig(zoom, 3)} s")
+        axes[0, 0].set_ylabel(_axis_label(yname, units.y))
+        axes[1, 0].set_ylabel(_axis_label(uname, units.u))
+        axes[0, 0].legend(loc="best", fontsize=8)
+        fig.suptitle(heading(scenario), fontsize=10)
         written.append(_save(plt, fig, directory / f"scenario-{scenario.name}-group{gi}.png"))
     return written
 
 
-def plot_open_loop(directory: Path, scenario: Scenario, resp: Response) -> list[Path]:
-    """A PNG like the paper's Figure 4: the displacement of the passive suspension."""
+def plot_open_loop(
+    directory: Path,
+    scenario: Scenario,
+    resp: Response,
+    *,
+    units: Units = SUSPENSION,
+    tmax: float | None = None,
+) -> list[Path]:
+    """A PNG like the paper's Figure 4: the output of the plant driven without a controller.
+
+    Without ``tmax``: the whole horizon and, beside it, the early transient (the window of
+    `open_loop_zoom`, shaded in the full view) when the full view squashes it. With ``tmax``:
+    0 ≤ t ≤ tmax only (at most the horizon).
+
+    Parameters
+    ----------
+    directory : Path
+        Where to write ``scenario-NAME.png`` (created if missing).
+    scenario : Scenario
+    resp : Response
+        The open-loop response, simulated with trajectories.
+    units : Units, optional
+        Units of y, for the axis label (default: the suspension, m).
+    tmax : float, optional
+        End of the time axis, s (> 0).
+
+    Returns
+    -------
+    list of Path
+        The file written.
+    """
     plt = pyplot()
 
+    tmax = _check_tmax(tmax, scenario.horizon)
     directory.mkdir(parents=True, exist_ok=True)
-    fig, ax = plt.subplots(figsize=(8, 4))
-    ax.plot(resp.t, resp.y[0], label="Zs − Zus")
-    if np.any(resp.road):
-        ax.plot(resp.t, resp.road, color="0.6", lw=0.8, label="road Zo")
-    ax.set_xlabel("t, s")
-    ax.set_ylabel("m")
-    ax.set_title(f"scenario {scenario.name} (open loop): {scenario.description}", fontsize=9)
-    ax.legend()
+    _, yname, _, _, dname = _signal_names(units)
+    t = resp.t
+    zoom = None if tmax is not None else open_loop_zoom(resp)
+    ends = [tmax if tmax is not None else float(t[-1])] + ([zoom] if zoom else [])
+    fig, axes = plt.subplots(
+        1,
+        len(ends),
+        figsize=(8 if len(ends) == 1 else 13, 4),
+        squeeze=False,
+        gridspec_kw={"width_ratios": [3, 2][: len(ends)]},
+    )
+    for c, end in enumerate(ends):
+        ax = axes[0, c]
+        k = int(np.searchsorted(t, end, side="right"))
+        ax.plot(t[:k], resp.y[0, :k], label=yname)
+        if np.any(resp.road):
+            ax.plot(t[:k], resp.road[:k], color="0.6", lw=0.8, label=dname)
+        ax.set_xlim(0, end)
+        ax.set_xlabel("t, s")
+        ax.grid(alpha=0.3)
+        if c == 0 and zoom:
+            ax.axvspan(0, zoom, color="0.92", zorder=0)
+    axes[0, 0].set_ylabel(_axis_label(yname, units.y))
+    axes[0, 0].legend(fontsize=8)
+    if zoom:
+        axes[0, 1].set_title(f"first {sig(zoom, 3)} s (shaded at left)", fontsize=9)
+    fig.suptitle(heading(scenario), fontsize=10)
     return [_save(plt, fig, directory / f"scenario-{scenario.name}.png")]
 
 
-def compare_tables(summary: list[dict[str, Any]]) -> str:
-    """One text table per scenario × objective of a comparison (see `tuning.compare`)."""
+# ---- comparisons of tuners -------------------------------------------------------------------
+
+
+def compare_tables(summary: list[dict[str, Any]], *, units: Units = SUSPENSION) -> str:
+    """One text table per scenario × objective of a comparison (see `tuning.compare.summarise`).
+
+    Parameters
+    ----------
+    summary : list of dict
+        `tuning.compare.summarise` of the runs.
+    units : Units, optional
+        Units of y and u: the cost's unit for a criterion objective (ISE: m²·s), Kc's unit.
+    """
     out = []
     for g in summary:
+        unit = cost_unit(g["objective"], units) or ""
         rows = []
         for name, r in g["tuners"].items():
             gains = r["best_gains"]
@@ -229,29 +565,29 @@ def compare_tables(summary: list[dict[str, Any]]) -> str:
                 [
                     name,
                     str(r["seeds"]),
-                    _fmt(r["cost_median"], ".5g"),
-                    f"{_fmt(r['cost_q25'], '.4g')}–{_fmt(r['cost_q75'], '.4g')}",
-                    f"{gains['kc']:,.0f}",
-                    _fmt(gains["ti"], ".4g") if gains["ti"] else "-",
-                    _fmt(gains["td"], ".4g") if gains["td"] else "-",
-                    r["reached_1pct"],
-                    _fmt(r["evals_to_1pct_median"], ",.0f"),
-                    _fmt(r["time_to_1pct_s_median"], ".2f"),
-                    _fmt(r["n_evals_median"], ",.0f"),
-                    _fmt(r["wall_time_s_median"], ".2f"),
+                    sig(r["cost_median"]),
+                    f"{sig(r['cost_q25'], 4)}–{sig(r['cost_q75'], 4)}",
+                    sig(gains["kc"]),
+                    _gain(gains["ti"]),
+                    _gain(gains["td"]),
+                    f"{r['reached_1pct']}/{r['seeds']}",
+                    sig(r["evals_to_1pct_median"]),
+                    sig(r["time_to_1pct_s_median"], 3),
+                    sig(r["n_evals_median"]),
+                    sig(r["wall_time_s_median"], 3),
                 ]
             )
         head = (
             f"scenario {g['scenario']}, objective {g['objective']}: best cost of any tuner "
-            f"{_fmt(g['best_cost'], '.6g')}"
+            + " ".join(filter(None, [sig(g["best_cost"], 6), unit]))
         )
         table = _table(
             [
                 "tuner",
                 "seeds",
-                "cost median",
+                _with_unit("cost median", unit),
                 "IQR",
-                "best Kc",
+                _with_unit("best Kc", units.kc),
                 "τI s",
                 "τD s",
                 "≤1% seeds",
@@ -266,65 +602,219 @@ def compare_tables(summary: list[dict[str, Any]]) -> str:
     return "\n".join(out)
 
 
+def compare_report(
+    summary: list[dict[str, Any]],
+    best: Mapping[tuple[str, str], Mapping[str, tuple[Gains | None, Response]]],
+    config_results: Mapping[str, Mapping[str, tuple[Gains | None, Response]]],
+    *,
+    scenarios: Mapping[str, Scenario] | None = None,
+    units: Units = SUSPENSION,
+) -> str:
+    """The whole text report of `tuning compare`, compactly.
+
+    First `compare_tables` (one table per scenario × objective), then ONE table per scenario:
+    each tuner's best controller for each objective (one row for a controller that is the best
+    for several objectives, e.g. a rule's), then the config's controllers once, with their
+    gains and criteria.
+
+    Parameters
+    ----------
+    summary : list of dict
+        `tuning.compare.summarise` of the runs.
+    best : mapping of (scenario, objective) to mapping of str to (Gains, Response)
+        Per scenario and objective of ``summary``: each tuner's best controller (by name,
+        e.g. ``"tuned(de)"``) and its response on that scenario.
+    config_results : mapping of str to mapping of str to (Gains or None, Response)
+        Per scenario: the config's controllers and their responses (None gains for an IMC).
+    scenarios : mapping of str to Scenario, optional
+        For the descriptions in the headings.
+    units : Units, optional
+        Units of y and u (default: the suspension, m and N).
+
+    Returns
+    -------
+    str
+    """
+    out = [compare_tables(summary, units=units)]
+    objectives: dict[str, list[str]] = {}
+    for g in summary:
+        objectives.setdefault(g["scenario"], []).append(g["objective"])
+    for sc, objs in objectives.items():
+        tuned: dict[tuple[str, Any], tuple[list[str], Gains | None, Response]] = {}
+        for obj in objs:
+            for name, (gains, resp) in best.get((sc, obj), {}).items():
+                same = (name, None if gains is None else (gains.kc, gains.ti, gains.td))
+                if same in tuned:  # e.g. a rule: the same controller whatever the objective
+                    tuned[same][0].append(obj)
+                else:
+                    tuned[same] = ([obj], gains, resp)
+        rows = [(name, ", ".join(o), g, r) for (name, _), (o, g, r) in tuned.items()]
+        for name, (gains, resp) in config_results.get(sc, {}).items():
+            rows.append((name, "", gains, resp))
+        if not rows:
+            continue
+        scenario = scenarios.get(sc) if scenarios else None
+        head = heading(scenario) if scenario is not None else f"scenario {sc}"
+        out.append(
+            f"{head}: each tuner's best controller per objective, then the config's controllers\n"
+            f"\n{_compact_table(rows, units)}\n"
+        )
+    return "\n".join(out)
+
+
+def _compact_table(rows: list[tuple[str, str, Gains | None, Response]], units: Units) -> str:
+    """Gains and the main criteria of controllers, one row each (`compare_report`)."""
+    body = []
+    for name, obj, g, resp in rows:
+        m = metrics(resp)
+        body.append(
+            [
+                name,
+                obj,
+                sig(g.kc) if g else "IMC",
+                _gain(g.ti) if g else "-",
+                _gain(g.td) if g else "-",
+                sig(m["overshoot"], SHORT),
+                sig(m["settling_time"], SHORT),
+                *(sig(m[k]) for k in ("ise", "iae", "itse", "itae")),
+                sig(m["max_force"], SHORT),
+                "yes" if m["stable"] else "NO",
+            ]
+        )
+    return _table(
+        [
+            "controller",
+            "tuned for",
+            _with_unit("Kc", units.kc),
+            "τI s",
+            "τD s",
+            "overshoot %",
+            "settling s",
+            _with_unit("ISE", units.of("ise")),
+            _with_unit("IAE", units.of("iae")),
+            _with_unit("ITSE", units.of("itse")),
+            _with_unit("ITAE", units.of("itae")),
+            _with_unit("max |u|", units.u),
+            "stable",
+        ],
+        body,
+    )
+
+
 def _unpenalised(x: np.ndarray) -> np.ndarray:
     """NaN where a value is the penalty of unstable candidates (kept off the plots' scale)."""
     return np.where(x >= PENALTY, np.nan, x)
 
 
-def plot_convergence(directory: Path, records: list[dict[str, Any]]) -> list[Path]:
-    """Best cost so far against evaluations and against wall time, median and IQR over seeds."""
+def plot_convergence(
+    directory: Path, records: list[dict[str, Any]], *, units: Units = SUSPENSION
+) -> list[Path]:
+    """Gap to the best known cost against evaluations and wall time, median and IQR over seeds.
+
+    One figure per scenario × objective, ``convergence-SCENARIO-OBJECTIVE.png``. The gap is
+    the best cost so far minus the best cost any run of any tuner found, relative to that
+    best cost (absolute, in the cost's unit, when the best cost is 0), on a log axis; the
+    dotted line is the 1 % of `tuning.compare.WITHIN`. A gap of exactly 0 (the best run
+    itself) cannot sit on a log axis: it is drawn at the bottom edge, a third of the
+    smallest positive gap plotted. Penalised candidates (unstable loops) are left out. A rule
+    (one evaluation) is a dashed level.
+
+    Parameters
+    ----------
+    directory : Path
+        Where to write the figures (created if missing).
+    records : list of dict
+        Records of `tuning.compare.run` (``trace_cost``, ``trace_time``, ``cost``, ...).
+    units : Units, optional
+        Units of y and u: the cost's unit for a criterion objective (ISE: m²·s).
+
+    Returns
+    -------
+    list of Path
+        The files written.
+    """
     plt = pyplot()
 
-    from tuning.compare import running_min
+    from tuning.compare import WITHIN, running_min
 
     directory.mkdir(parents=True, exist_ok=True)
     written = []
     keys = dict.fromkeys((r["scenario"], r["objective"]) for r in records)
     for sc, obj in keys:
         recs = [r for r in records if r["scenario"] == sc and r["objective"] == obj]
+        traces = [_unpenalised(running_min(r["trace_cost"])) for r in recs]
+        finals = [np.nanmin(rm) for rm in traces if rm.size and np.any(np.isfinite(rm))]
+        finals = [c for c in finals if math.isfinite(c)]
+        if not finals:
+            continue  # every candidate of every run was penalised: nothing to draw
+        best = float(min(finals))
+        scale = abs(best) if best != 0 else 1.0
+        gaps = [np.maximum((rm - best) / scale, 0.0) for rm in traces]
+        positive = np.concatenate([g[np.isfinite(g) & (g > 0)] for g in gaps])
+        floor = float(positive.min()) / 3 if positive.size else 1e-12
+        gaps = [np.where(g == 0, floor, g) for g in gaps]
+        unit = cost_unit(obj, units)
         fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(12, 4.5))
         for k, tuner in enumerate(dict.fromkeys(r["tuner"] for r in recs)):
             color = f"C{k % 10}"
-            rs = [r for r in recs if r["tuner"] == tuner]
-            n = max(len(r["trace_cost"]) for r in rs)
+            idx = [i for i, r in enumerate(recs) if r["tuner"] == tuner]
+            n = max(gaps[i].size for i in idx)
             if n == 1:  # a rule: one evaluation, drawn as a level
-                c = rs[0]["trace_cost"][0]
-                if c is not None and c < PENALTY:
+                c = gaps[idx[0]][0]
+                if math.isfinite(c):
                     ax1.axhline(c, ls="--", lw=1.0, color=color, label=f"{tuner} (1 evaluation)")
                     ax2.axhline(c, ls="--", lw=1.0, color=color)
                 continue
-            mins = np.full((len(rs), n), np.nan)
-            for i, r in enumerate(rs):
-                rm = _unpenalised(running_min(r["trace_cost"]))
-                mins[i, : rm.size] = rm
-                mins[i, rm.size :] = rm[-1] if rm.size else np.nan
+            mins = np.full((len(idx), n), np.nan)
+            for j, i in enumerate(idx):
+                mins[j, : gaps[i].size] = gaps[i]
+                mins[j, gaps[i].size :] = gaps[i][-1] if gaps[i].size else np.nan
             x = np.arange(1, n + 1)
-            med = np.nanmedian(mins, axis=0)
-            ax1.plot(x, med, label=tuner, lw=1.3, drawstyle="steps-post", color=color)
-            if len(rs) > 1:
-                lo, hi = np.nanpercentile(mins, [25, 75], axis=0)
-                ax1.fill_between(x, lo, hi, color=color, alpha=0.2, step="post")
-            tmax = max((r["trace_time"][-1] for r in rs if r["trace_time"]), default=1.0)
-            grid = np.linspace(0, tmax, 200)
-            on_grid = np.full((len(rs), grid.size), np.nan)
-            for i, r in enumerate(rs):
-                rm = _unpenalised(running_min(r["trace_cost"]))
-                t = np.asarray(r["trace_time"], dtype=float)
-                if rm.size:
-                    idx = np.searchsorted(t, grid, side="right") - 1
-                    on_grid[i] = np.where(idx >= 0, rm[np.clip(idx, 0, None)], np.nan)
+            with warnings.catch_warnings():  # before a run's first stable candidate: all NaN
+                warnings.simplefilter("ignore", RuntimeWarning)
+                ax1.plot(
+                    x,
+                    np.nanmedian(mins, axis=0),
+                    label=tuner,
+                    lw=1.3,
+                    drawstyle="steps-post",
+                    color=color,
+                )
+                if len(idx) > 1:
+                    lo, hi = np.nanpercentile(mins, [25, 75], axis=0)
+                    ax1.fill_between(x, lo, hi, color=color, alpha=0.2, step="post")
+            tend = max((recs[i]["trace_time"][-1] for i in idx if recs[i]["trace_time"]), default=1)
+            grid = np.linspace(0, tend, 200)
+            on_grid = np.full((len(idx), grid.size), np.nan)
+            for j, i in enumerate(idx):
+                t = np.asarray(recs[i]["trace_time"], dtype=float)
+                if gaps[i].size:
+                    at = np.searchsorted(t, grid, side="right") - 1
+                    on_grid[j] = np.where(at >= 0, gaps[i][np.clip(at, 0, None)], np.nan)
             with warnings.catch_warnings():  # before a run's first evaluation: all NaN
                 warnings.simplefilter("ignore", RuntimeWarning)
                 ax2.plot(grid, np.nanmedian(on_grid, axis=0), color=color, lw=1.3)
-                if len(rs) > 1:
+                if len(idx) > 1:
                     lo, hi = np.nanpercentile(on_grid, [25, 75], axis=0)
                     ax2.fill_between(grid, lo, hi, color=color, alpha=0.2)
+        if best != 0:
+            ylabel = "(best so far − best known) / best known"
+        else:
+            ylabel = _axis_label("best so far − best known", unit or "")
         for ax, xl in ((ax1, "evaluations"), (ax2, "wall time, s")):
             ax.set_yscale("log")
+            if best != 0:
+                ax.axhline(WITHIN, ls=":", lw=1.0, color="k")
+            ax.set_ylim(bottom=floor / 2)
             ax.set_xlabel(xl)
-            ax.set_ylabel(f"best {obj} so far")
-            ax.grid(alpha=0.3)
+            ax.set_ylabel(ylabel)
+            ax.grid(alpha=0.3, which="both")
         ax1.legend(fontsize=8)
-        fig.suptitle(f"scenario {sc}, objective {obj}: median and interquartile range over seeds")
+        known = " ".join(filter(None, [sig(best), unit]))
+        fig.suptitle(
+            f"scenario {sc}, objective {obj}: gap to the best known cost {known} "
+            f"(median and IQR over seeds; dotted: {WITHIN:.0%})",
+            fontsize=10,
+        )
         written.append(_save(plt, fig, directory / f"convergence-{sc}-{obj}.png"))
     return written
