@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import math
 import numbers
-import warnings
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -706,6 +705,21 @@ def _unpenalised(x: np.ndarray) -> np.ndarray:
     return np.where(x >= PENALTY, np.nan, x)
 
 
+#: stands for +inf (a run without a stable candidate yet) in `_quartiles`
+_NOT_YET = 1e300
+
+
+def _quartiles(a: np.ndarray) -> np.ndarray:
+    """25th, 50th and 75th percentiles over the runs (axis 0) of best-so-far gaps.
+
+    A run without a stable candidate yet (+inf or NaN) counts as the largest value, so a
+    quantile is NaN (not drawn) until enough runs have one: the median appears once half the
+    seeds have a best-so-far.
+    """
+    q = np.percentile(np.where(np.isfinite(a), a, _NOT_YET), [25, 50, 75], axis=0)
+    return np.where(q < _NOT_YET / 10, q, np.nan)
+
+
 def plot_convergence(
     directory: Path, records: list[dict[str, Any]], *, units: Units = SUSPENSION
 ) -> list[Path]:
@@ -716,8 +730,9 @@ def plot_convergence(
     best cost (absolute, in the cost's unit, when the best cost is 0), on a log axis; the
     dotted line is the 1 % of `tuning.compare.WITHIN`. A gap of exactly 0 (the best run
     itself) cannot sit on a log axis: it is drawn at the bottom edge, a third of the
-    smallest positive gap plotted. Penalised candidates (unstable loops) are left out. A rule
-    (one evaluation) is a dashed level.
+    smallest positive gap plotted. Penalised candidates (unstable loops) are left out; a run
+    counts as not there yet until its first stable candidate (`_quartiles`). A rule (one
+    evaluation) is a dashed level.
 
     Parameters
     ----------
@@ -765,38 +780,27 @@ def plot_convergence(
                     ax1.axhline(c, ls="--", lw=1.0, color=color, label=f"{tuner} (1 evaluation)")
                     ax2.axhline(c, ls="--", lw=1.0, color=color)
                 continue
-            mins = np.full((len(idx), n), np.nan)
+            mins = np.full((len(idx), n), np.inf)  # +inf: no stable candidate yet
             for j, i in enumerate(idx):
                 mins[j, : gaps[i].size] = gaps[i]
-                mins[j, gaps[i].size :] = gaps[i][-1] if gaps[i].size else np.nan
+                mins[j, gaps[i].size :] = gaps[i][-1] if gaps[i].size else np.inf
             x = np.arange(1, n + 1)
-            with warnings.catch_warnings():  # before a run's first stable candidate: all NaN
-                warnings.simplefilter("ignore", RuntimeWarning)
-                ax1.plot(
-                    x,
-                    np.nanmedian(mins, axis=0),
-                    label=tuner,
-                    lw=1.3,
-                    drawstyle="steps-post",
-                    color=color,
-                )
-                if len(idx) > 1:
-                    lo, hi = np.nanpercentile(mins, [25, 75], axis=0)
-                    ax1.fill_between(x, lo, hi, color=color, alpha=0.2, step="post")
+            lo, med, hi = _quartiles(mins)
+            ax1.plot(x, med, label=tuner, lw=1.3, drawstyle="steps-post", color=color)
+            if len(idx) > 1:
+                ax1.fill_between(x, lo, hi, color=color, alpha=0.2, step="post")
             tend = max((recs[i]["trace_time"][-1] for i in idx if recs[i]["trace_time"]), default=1)
             grid = np.linspace(0, tend, 200)
-            on_grid = np.full((len(idx), grid.size), np.nan)
+            on_grid = np.full((len(idx), grid.size), np.inf)  # before a run's first evaluation
             for j, i in enumerate(idx):
                 t = np.asarray(recs[i]["trace_time"], dtype=float)
                 if gaps[i].size:
                     at = np.searchsorted(t, grid, side="right") - 1
-                    on_grid[j] = np.where(at >= 0, gaps[i][np.clip(at, 0, None)], np.nan)
-            with warnings.catch_warnings():  # before a run's first evaluation: all NaN
-                warnings.simplefilter("ignore", RuntimeWarning)
-                ax2.plot(grid, np.nanmedian(on_grid, axis=0), color=color, lw=1.3)
-                if len(idx) > 1:
-                    lo, hi = np.nanpercentile(on_grid, [25, 75], axis=0)
-                    ax2.fill_between(grid, lo, hi, color=color, alpha=0.2)
+                    on_grid[j] = np.where(at >= 0, gaps[i][np.clip(at, 0, None)], np.inf)
+            lo, med, hi = _quartiles(on_grid)
+            ax2.plot(grid, med, color=color, lw=1.3)
+            if len(idx) > 1:
+                ax2.fill_between(grid, lo, hi, color=color, alpha=0.2)
         if best != 0:
             ylabel = "(best so far − best known) / best known"
         else:
@@ -805,7 +809,7 @@ def plot_convergence(
             ax.set_yscale("log")
             if best != 0:
                 ax.axhline(WITHIN, ls=":", lw=1.0, color="k")
-            ax.set_ylim(bottom=floor / 2)
+            ax.set_ylim(bottom=min(floor, WITHIN) / 2)  # the 1 % line always in view
             ax.set_xlabel(xl)
             ax.set_ylabel(ylabel)
             ax.grid(alpha=0.3, which="both")
