@@ -255,6 +255,14 @@ def test_convergence_plots_the_gap_to_the_best_known_cost(tmp_path, figures):
     assert np.allclose(a.get_ydata(), [3.0, 1.0, 0.5, 0.2 / 3], rtol=1e-12, atol=0)
 
 
+def test_a_run_without_a_stable_candidate_yet_is_not_in_the_median():
+    # two runs: the second has no best-so-far in the first column (inf); by hand, the median
+    # of {1, inf} is not drawn, the median of {0.5, 2} is 1.25 (linear: exact in binary)
+    lo, med, hi = report._quartiles(np.array([[1.0, 0.5], [np.inf, 2.0]]))
+    assert np.isnan(med[0]) and med[1] == 1.25
+    assert lo[1] == 0.875 and hi[1] == 1.625  # 0.5 + 1.5/4, 0.5 + 3 × 1.5/4
+
+
 # ---- progress ----
 
 
