@@ -45,6 +45,12 @@ def _paths(node, prefix=()):
 PATHS = list(_paths(BASE))
 
 
+def _get(node, path):
+    for k in path:
+        node = node[k]
+    return node
+
+
 @st.composite
 def mutated_configs(draw):
     data = copy.deepcopy(BASE)
@@ -99,6 +105,32 @@ def test_loader_gives_a_config_or_a_config_error(data):
             build(data)
         except ConfigError as exc:
             assert "\n" not in str(exc)
+
+
+# every leaf key of the paper's config that the schema checks (tuners' options are the tuners')
+LEAVES = [p for p in PATHS if not isinstance(_get(BASE, p), dict) and p[0] != "tuners"]
+LEAVES += [("units", "y"), ("units", "u"), ("bounds", "kc"), ("bounds", "log_kc")]
+
+
+@settings(
+    max_examples=300, deadline=None, phases=PHASES, suppress_health_check=[HealthCheck.too_slow]
+)
+@given(path=st.sampled_from(LEAVES), value=values)
+def test_a_bad_value_gets_an_error_naming_its_key(path, value):
+    # one value replaced anywhere: the config builds, or the one-line error names the key (or,
+    # for a rule between keys of one table, such as start < stop of a road, that table)
+    data = copy.deepcopy(BASE)
+    node = data
+    for k in path[:-1]:
+        node = node.setdefault(k, {})
+    node[path[-1]] = value
+    with time_limit(30):
+        try:
+            build(data)
+        except ConfigError as exc:
+            text = str(exc)
+            assert "\n" not in text
+            assert ".".join(path[:-1]) in text, (path, value, text)
 
 
 @settings(max_examples=150, deadline=None, phases=PHASES)

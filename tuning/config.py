@@ -1,20 +1,22 @@
-"""TOML configs: load, override with ``--set KEY=VALUE``, validate, build the model objects.
+"""TOML configs: load, override with ``--set KEY=VALUE``, build the model objects.
 
-Every invalid value raises `ConfigError` with one line naming the key, what is wrong and
-what would be right; an unknown key comes with the nearest valid name.
+What a config may hold is data in `tuning.schema`, which validates it (one-line `ConfigError`s
+naming the key, what is wrong and what would be right; an unknown key comes with the nearest
+valid name); this module applies the rules between tables and builds the objects.
 """
 
 from __future__ import annotations
 
 import copy
-import difflib
 import hashlib
 import json
+import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from tuning import schema
 from tuning.controllers import IMC, PID, Gains
 from tuning.errors import ConfigError
 from tuning.loop import Loop
@@ -22,32 +24,9 @@ from tuning.plant import LinearPlant, QuarterCar, plant_from_ss, plant_from_tf
 from tuning.scenario import Scenario
 from tuning.signals import PiecewiseConstant, constant, random_bumps, table
 from tuning.simulate import Response, simulate
+from tuning.units import Units
 
-TOP_KEYS = (
-    "title",
-    "plant",
-    "actuator",
-    "sensor",
-    "simulation",
-    "controllers",
-    "scenarios",
-    "plots",
-    "tuning",
-    "tuners",
-    "bounds",
-)
-TUNING_KEYS = ("tuner", "objective", "scenario", "budget", "seed", "jobs", "derivative", "filter_n")
-BOUNDS_KEYS = ("kc", "ti", "td", "log_kc")
-PLANT_KEYS = {
-    "quarter-car": ("kind", "ms", "mus", "cs", "ks", "kus"),
-    "tf": ("kind", "num", "den"),
-    "ss": ("kind", "A", "B", "C", "D", "E"),
-}
-PID_KEYS = ("kind", "kc", "ti", "td", "derivative", "filter_n", "description")
-IMC_KEYS = ("kind", "lambda", "order", "model", "description")
-SCENARIO_KEYS = ("horizon", "dt", "setpoint", "road", "force", "description")
-SIGNAL_TABLE_KEYS = ("times", "values")
-SIGNAL_RANDOM_KEYS = ("kind", "seed", "amplitude", "duration", "start", "stop")
+_TUNING = schema.TUNING
 
 
 @dataclass(frozen=True)
@@ -74,7 +53,9 @@ class TuningSpec:
     tuner : str
     objective : str or dict
         A name, ``"module:function"``, or a table with parameters.
-    scenario : str
+    scenario : str or None
+        The scenario to tune on; None when the config does not say (see
+        `Config.default_scenario`).
     budget, seed : int
     jobs : int or None
         Worker processes; None for all cores.
@@ -86,12 +67,12 @@ class TuningSpec:
         Overrides of the default bounds: ``kc``, ``ti``, ``td`` as [low, high], ``log_kc``.
     """
 
-    tuner: str = "ga"
-    objective: str | dict[str, Any] = "ise"
-    scenario: str = "1"
-    budget: int = 2000
-    seed: int = 0
-    jobs: int | None = None
+    tuner: str = _TUNING.key("tuner").default
+    objective: str | dict[str, Any] = _TUNING.key("objective").default
+    scenario: str | None = _TUNING.key("scenario").default
+    budget: int = _TUNING.key("budget").default
+    seed: int = _TUNING.key("seed").default
+    jobs: int | None = _TUNING.key("jobs").default
     structure: PID = field(default_factory=PID)
     options: dict[str, dict[str, Any]] = field(default_factory=dict)
     bounds: dict[str, Any] = field(default_factory=dict)
@@ -99,7 +80,23 @@ class TuningSpec:
 
 @dataclass(frozen=True)
 class Config:
-    """A validated config and the objects built from it."""
+    """A validated config and the objects built from it.
+
+    Attributes
+    ----------
+    data : dict
+        The document as given (after overrides), without defaults filled in; `digest` hashes it.
+    loop : Loop
+    controllers, scenarios : dict
+        By name, in file order.
+    plot_groups : list of list of str
+        Controller names, one figure per group.
+    source : str
+        Where the config came from, for messages.
+    tuning : TuningSpec
+    units : Units
+        Units of y and u: ``[units]``, else by plant kind (quarter-car: m and N).
+    """
 
     data: dict[str, Any]
     loop: Loop
@@ -108,6 +105,7 @@ class Config:
     plot_groups: list[list[str]] = field(default_factory=list)
     source: str = "<memory>"
     tuning: TuningSpec = field(default_factory=TuningSpec)
+    units: Units = field(default_factory=Units)
 
     @property
     def digest(self) -> str:
@@ -118,288 +116,153 @@ class Config:
     def scenario(self, name: str) -> Scenario:
         """The scenario ``name``; a ConfigError naming the valid ones if there is none."""
         if name not in self.scenarios:
-            raise ConfigError(f"unknown scenario {name!r}{_hint(name, self.scenarios)}")
+            raise ConfigError(f"unknown scenario {name!r}{schema.hint(name, self.scenarios)}")
         return self.scenarios[name]
 
     def controller(self, name: str) -> ControllerSpec:
         """The controller ``name``; a ConfigError naming the valid ones if there is none."""
         if name not in self.controllers:
-            raise ConfigError(f"unknown controller {name!r}{_hint(name, self.controllers)}")
+            raise ConfigError(f"unknown controller {name!r}{schema.hint(name, self.controllers)}")
         return self.controllers[name]
 
+    def default_scenario(self, closed_loop: bool = False) -> str:
+        """The scenario to run when none is asked for.
 
-def _hint(name: str, valid: Any) -> str:
-    names = [str(v) for v in valid]
-    near = difflib.get_close_matches(str(name), names, n=1, cutoff=0.5)
-    listing = ", ".join(names) if len(names) <= 12 else ", ".join(names[:12]) + ", ..."
-    if near:
-        return f"; did you mean {near[0]!r}? (valid: {listing})"
-    return f"; valid: {listing}" if names else ""
+        ``[tuning] scenario`` if the config gives one, else the first scenario in file order;
+        with ``closed_loop`` the first closed-loop one (one with a set-point).
 
-
-def _check_keys(table_: dict[str, Any], allowed: tuple[str, ...], where: str) -> None:
-    for key in table_:
-        if key not in allowed:
-            full = f"{where}.{key}" if where else key
-            raise ConfigError(f"unknown key {full!r}{_hint(key, allowed)}")
-
-
-def _table(value: Any, where: str) -> dict[str, Any]:
-    if not isinstance(value, dict):
-        raise ConfigError(f"{where} must be a table (e.g. [{where}]), got {type(value).__name__}")
-    return value
-
-
-def _number(
-    tbl: dict[str, Any],
-    key: str,
-    where: str,
-    default: float | None = None,
-    *,
-    positive: bool = False,
-    nonneg: bool = False,
-) -> float | None:
-    if key not in tbl:
-        return default
-    value = tbl[key]
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ConfigError(f"{where}.{key} must be a number (got {value!r})")
-    value = float(value)
-    if value != value or value in (float("inf"), float("-inf")):
-        raise ConfigError(f"{where}.{key} must be a finite number (got {value})")
-    if positive and value <= 0:
-        raise ConfigError(f"{where}.{key} must be > 0 (got {value:g})")
-    if nonneg and value < 0:
-        raise ConfigError(f"{where}.{key} must be >= 0 (got {value:g})")
-    return value
-
-
-def _string(
-    tbl: dict[str, Any], key: str, where: str, choices: tuple[str, ...], default: str
-) -> str:
-    value = tbl.get(key, default)
-    if not isinstance(value, str) or value not in choices:
-        raise ConfigError(
-            f"{where}.{key} must be one of {', '.join(repr(c) for c in choices)} (got {value!r})"
-        )
-    return value
-
-
-def _numbers(value: Any, where: str) -> list[float]:
-    if not isinstance(value, list) or not all(
-        isinstance(v, int | float) and not isinstance(v, bool) for v in value
-    ):
-        raise ConfigError(f"{where} must be a list of numbers (got {value!r})")
-    return [float(v) for v in value]
-
-
-def _plant(data: dict[str, Any]) -> LinearPlant:
-    tbl = _table(data.get("plant", {}), "plant")
-    kind = _string(tbl, "kind", "plant", tuple(PLANT_KEYS), "quarter-car")
-    _check_keys(tbl, PLANT_KEYS[kind], "plant")
-    if kind == "quarter-car":
-        defaults = QuarterCar()
-        values = {
-            k: _number(tbl, k, "plant", getattr(defaults, k))
-            for k in ("ms", "mus", "cs", "ks", "kus")
-        }
-        return QuarterCar(**values).linear_plant()
-    if kind == "tf":
-        for key in ("num", "den"):
-            if key not in tbl:
-                raise ConfigError(f"plant.{key} is required for kind = 'tf' (e.g. {key} = [1.0])")
-        return plant_from_tf(_numbers(tbl["num"], "plant.num"), _numbers(tbl["den"], "plant.den"))
-    for key in ("A", "B", "C"):
-        if key not in tbl:
-            raise ConfigError(f"plant.{key} is required for kind = 'ss'")
-    A = tbl["A"]
-    if not isinstance(A, list) or not all(isinstance(row, list) for row in A):
-        raise ConfigError("plant.A must be a list of rows, e.g. A = [[0, 1], [-2, -3]]")
-    rows = [_numbers(row, f"plant.A[{i}]") for i, row in enumerate(A)]
-    E = _numbers(tbl["E"], "plant.E") if "E" in tbl else None
-    D = _number(tbl, "D", "plant", 0.0)
-    return plant_from_ss(rows, _numbers(tbl["B"], "plant.B"), _numbers(tbl["C"], "plant.C"), D, E)
-
-
-def _signal(value: Any, where: str, horizon: float) -> PiecewiseConstant:
-    if isinstance(value, int | float) and not isinstance(value, bool):
-        return constant(_number({"v": value}, "v", where))
-    if isinstance(value, dict):
-        if value.get("kind") == "random":
-            _check_keys(value, SIGNAL_RANDOM_KEYS, where)
-            seed = value.get("seed", 0)
-            if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-                raise ConfigError(f"{where}.seed must be an integer >= 0 (got {seed!r})")
-            amp = _numbers(value.get("amplitude", [-0.05, 0.05]), f"{where}.amplitude")
-            dur = _numbers(value.get("duration", [1.0, 10.0]), f"{where}.duration")
-            if len(amp) != 2 or len(dur) != 2:
-                raise ConfigError(f"{where}.amplitude and .duration must be [low, high] pairs")
-            start = _number(value, "start", where, 0.0, nonneg=True)
-            # the road beyond the horizon is never seen: do not draw it
-            stop = min(_number(value, "stop", where, horizon, positive=True), horizon)
-            return random_bumps(seed, (amp[0], amp[1]), (dur[0], dur[1]), start, stop, where)
-        if "kind" in value:
-            raise ConfigError(f"{where}.kind must be 'random' (got {value['kind']!r})")
-        _check_keys(value, SIGNAL_TABLE_KEYS, where)
-        if "times" not in value or "values" not in value:
-            raise ConfigError(f"{where} needs times = [...] and values = [...]")
-        return table(
-            _numbers(value["times"], f"{where}.times"),
-            _numbers(value["values"], f"{where}.values"),
-            where,
-        )
-    raise ConfigError(
-        f"{where} must be a number, a table {{times = [...], values = [...]}} or "
-        f"{{kind = 'random', ...}} (got {value!r})"
-    )
-
-
-def _scenarios(data: dict[str, Any]) -> dict[str, Scenario]:
-    sim = _table(data.get("simulation", {}), "simulation")
-    _check_keys(sim, ("dt", "horizon"), "simulation")
-    dt0 = _number(sim, "dt", "simulation", 0.01, positive=True)
-    horizon0 = _number(sim, "horizon", "simulation", 300.0, positive=True)
-    out = {}
-    for name, tbl in _table(data.get("scenarios", {}), "scenarios").items():
-        where = f"scenarios.{name}"
-        tbl = _table(tbl, where)
-        _check_keys(tbl, SCENARIO_KEYS, where)
-        horizon = _number(tbl, "horizon", where, horizon0, positive=True)
-        dt = _number(tbl, "dt", where, dt0, positive=True)
-        if "setpoint" in tbl and "force" in tbl:
+        Raises
+        ------
+        ConfigError
+            If there is no such scenario, naming what to add; if ``[tuning] scenario`` names
+            an unknown scenario, or (with ``closed_loop``) an open-loop one.
+        """
+        closed = [n for n, s in self.scenarios.items() if not s.open_loop]
+        name = self.tuning.scenario
+        if name is not None:
+            if name not in self.scenarios:
+                raise ConfigError(
+                    f"tuning.scenario names unknown scenario {name!r}"
+                    f"{schema.hint(name, self.scenarios)}"
+                )
+            if closed_loop and self.scenarios[name].open_loop:
+                listing = ", ".join(repr(n) for n in closed) or "none defined"
+                raise ConfigError(
+                    f"tuning.scenario = {name!r} is an open-loop scenario (it gives a force); "
+                    f"name a closed-loop one (with a setpoint): {listing}"
+                )
+            return name
+        names = closed if closed_loop else list(self.scenarios)
+        if not names:
+            what = "closed-loop scenario" if closed_loop else "scenario"
             raise ConfigError(
-                f"{where}: give setpoint (closed loop) or force (open loop), not both"
+                f"{self.source} defines no {what}; add e.g. [scenarios.step] setpoint = 1.0"
             )
-        if "setpoint" not in tbl and "force" not in tbl:
-            raise ConfigError(
-                f"{where} needs setpoint = ... (closed loop) or force = ... (open loop)"
-            )
-        kwargs: dict[str, Any] = {}
-        if "setpoint" in tbl:
-            kwargs["setpoint"] = _signal(tbl["setpoint"], f"{where}.setpoint", horizon)
-        if "force" in tbl:
-            kwargs["force"] = _signal(tbl["force"], f"{where}.force", horizon)
-        if "road" in tbl:
-            kwargs["road"] = _signal(tbl["road"], f"{where}.road", horizon)
-        desc = tbl.get("description", "")
-        out[str(name)] = Scenario(str(name), horizon, dt, description=str(desc), **kwargs)
-    return out
-
-
-def _controllers(data: dict[str, Any]) -> dict[str, ControllerSpec]:
-    out = {}
-    for name, tbl in _table(data.get("controllers", {}), "controllers").items():
-        where = f"controllers.{name}"
-        tbl = _table(tbl, where)
-        kind = _string(tbl, "kind", where, ("pid", "imc"), "pid")
-        desc = str(tbl.get("description", ""))
-        if kind == "imc":
-            _check_keys(tbl, IMC_KEYS, where)
-            order = tbl.get("order")
-            if order is not None and (isinstance(order, bool) or not isinstance(order, int)):
-                raise ConfigError(f"{where}.order must be an integer >= 1 (got {order!r})")
-            model = _string(tbl, "model", where, ("loop", "plant"), "loop")
-            lam = _number(tbl, "lambda", where, 5.0, positive=True)
-            out[str(name)] = ControllerSpec(str(name), IMC(lam, order, model), None, desc)
-            continue
-        _check_keys(tbl, PID_KEYS, where)
-        if "kc" not in tbl:
-            raise ConfigError(f"{where}.kc is required (the proportional gain, N/m)")
-        kc = _number(tbl, "kc", where)
-        ti = _number(tbl, "ti", where, None, positive=True)
-        td = _number(tbl, "td", where, None, nonneg=True)
-        deriv = _string(tbl, "derivative", where, ("error", "measurement"), "error")
-        n = _number(tbl, "filter_n", where, None, positive=True)
-        out[str(name)] = ControllerSpec(str(name), PID(deriv, n), Gains(kc, ti, td), desc)
-    return out
-
-
-def _integer(
-    tbl: dict[str, Any], key: str, where: str, default: int | None, low: int
-) -> int | None:
-    if key not in tbl:
-        return default
-    v = tbl[key]
-    if isinstance(v, bool) or not isinstance(v, int) or v < low:
-        raise ConfigError(f"{where}.{key} must be an integer >= {low} (got {v!r})")
-    return v
-
-
-def _tuning(data: dict[str, Any]) -> TuningSpec:
-    tbl = _table(data.get("tuning", {}), "tuning")
-    _check_keys(tbl, TUNING_KEYS, "tuning")
-    tuner = tbl.get("tuner", "ga")
-    if not isinstance(tuner, str):
-        raise ConfigError(f"tuning.tuner must be a name (got {tuner!r})")
-    objective = tbl.get("objective", "ise")
-    if not isinstance(objective, str | dict):
-        raise ConfigError(f"tuning.objective must be a name or a table (got {objective!r})")
-    scenario = str(tbl.get("scenario", "1"))
-    deriv = _string(tbl, "derivative", "tuning", ("error", "measurement"), "error")
-    n = _number(tbl, "filter_n", "tuning", None, positive=True)
-    options = _table(data.get("tuners", {}), "tuners")
-    for name, opts in options.items():
-        _table(opts, f"tuners.{name}")
-    bounds = _table(data.get("bounds", {}), "bounds")
-    _check_keys(bounds, BOUNDS_KEYS, "bounds")
-    for key in ("kc", "ti", "td"):
-        if key in bounds:
-            pair = _numbers(bounds[key], f"bounds.{key}")
-            if len(pair) != 2:
-                raise ConfigError(f"bounds.{key} must be [low, high] (got {bounds[key]!r})")
-    if "log_kc" in bounds and not isinstance(bounds["log_kc"], bool):
-        raise ConfigError(f"bounds.log_kc must be true or false (got {bounds['log_kc']!r})")
-    return TuningSpec(
-        tuner=tuner,
-        objective=objective,
-        scenario=scenario,
-        budget=_integer(tbl, "budget", "tuning", 2000, 1),
-        seed=_integer(tbl, "seed", "tuning", 0, 0),
-        jobs=_integer(tbl, "jobs", "tuning", None, 1),
-        structure=PID(deriv, n),
-        options={str(k): dict(v) for k, v in options.items()},
-        bounds=dict(bounds),
-    )
+        return names[0]
 
 
 def build(data: dict[str, Any], source: str = "<memory>") -> Config:
-    """Validate a config's data and build its objects.
+    """Validate a config's data against `tuning.schema` and build its objects.
 
     Parameters
     ----------
     data : dict
-        The parsed TOML document (after overrides).
+        The parsed TOML document (after overrides); kept as given in `Config.data`.
     source : str
         Where it came from, for messages.
     """
-    data = _table(data, "config")
-    _check_keys(data, TOP_KEYS, "")
-    plant = _plant(data)
-    act = _table(data.get("actuator", {}), "actuator")
-    sen = _table(data.get("sensor", {}), "sensor")
-    _check_keys(act, ("tau",), "actuator")
-    _check_keys(sen, ("tau",), "sensor")
-    loop = Loop(
-        plant,
-        _number(act, "tau", "actuator", 10.0, positive=True),
-        _number(sen, "tau", "sensor", 30.0, positive=True),
-    )
-    controllers = _controllers(data)
-    scenarios = _scenarios(data)
-    plots = _table(data.get("plots", {}), "plots")
-    _check_keys(plots, ("groups",), "plots")
-    groups = plots.get("groups", [])
-    if not isinstance(groups, list) or not all(
-        isinstance(g, list) and all(isinstance(n, str) for n in g) for g in groups
-    ):
-        raise ConfigError('plots.groups must be a list of lists of controller names, e.g. [["P"]]')
+    v = schema.check(data)
+    loop = Loop(_plant(v["plant"]), v["actuator"]["tau"], v["sensor"]["tau"])
+    controllers = _controllers(v["controllers"])
+    scenarios = _scenarios(v["scenarios"], v["simulation"])
+    groups = v["plots"]["groups"]
     for g in groups:
         for n in g:
             if n not in controllers:
                 raise ConfigError(
-                    f"plots.groups names unknown controller {n!r}{_hint(n, controllers)}"
+                    f"plots.groups names unknown controller {n!r}{schema.hint(n, controllers)}"
                 )
-    return Config(data, loop, controllers, scenarios, groups, source, _tuning(data))
+    return Config(data, loop, controllers, scenarios, groups, source, _tuning(v, data), _units(v))
+
+
+def _plant(v: dict[str, Any]) -> LinearPlant:
+    if v["kind"] == "quarter-car":
+        return QuarterCar(**{k: v[k] for k in ("ms", "mus", "cs", "ks", "kus")}).linear_plant()
+    if v["kind"] == "tf":
+        return plant_from_tf(v["num"], v["den"])
+    return plant_from_ss(v["A"], v["B"], v["C"], v["D"], v["E"])
+
+
+def _controllers(v: dict[str, dict[str, Any]]) -> dict[str, ControllerSpec]:
+    out = {}
+    for name, c in v.items():
+        if c["kind"] == "imc":
+            imc = IMC(c["lambda"], c["order"], c["model"])
+            out[name] = ControllerSpec(name, imc, None, c["description"])
+        else:
+            gains = Gains(c["kc"], c["ti"], c["td"])
+            pid = PID(c["derivative"], c["filter_n"])
+            out[name] = ControllerSpec(name, pid, gains, c["description"])
+    return out
+
+
+def _signal(v: float | dict[str, Any], where: str, horizon: float) -> PiecewiseConstant:
+    if isinstance(v, float):
+        return constant(v)
+    if v["kind"] == "table":
+        return table(v["times"], v["values"], where)
+    for key in ("amplitude", "duration"):
+        low, high = v[key]
+        if not math.isfinite(high - low):
+            raise ConfigError(
+                f"{where}.{key} must span a finite range, [low, high] (got [{low}, {high}])"
+            )
+    # the road beyond the horizon is never seen: do not draw it
+    stop = horizon if v["stop"] is None else min(v["stop"], horizon)
+    amp, dur = tuple(v["amplitude"]), tuple(v["duration"])
+    return random_bumps(v["seed"], amp, dur, v["start"], stop, where)
+
+
+def _scenarios(v: dict[str, dict[str, Any]], sim: dict[str, Any]) -> dict[str, Scenario]:
+    out = {}
+    for name, s in v.items():
+        where = f"scenarios.{name}"
+        horizon = sim["horizon"] if s["horizon"] is None else s["horizon"]
+        dt = sim["dt"] if s["dt"] is None else s["dt"]
+        signals = {
+            k: _signal(s[k], f"{where}.{k}", horizon)
+            for k in ("setpoint", "force", "road")
+            if s[k] is not None
+        }
+        try:
+            out[name] = Scenario(name, horizon, dt, description=s["description"], **signals)
+        except ConfigError as exc:  # horizon or dt out of range: say where an inherited one is
+            inherited = [f"{k} from simulation.{k}" for k in ("horizon", "dt") if s[k] is None]
+            if not inherited:
+                raise
+            raise ConfigError(f"{exc} ({', '.join(inherited)})") from None
+    return out
+
+
+def _tuning(v: dict[str, Any], data: dict[str, Any]) -> TuningSpec:
+    t = v["tuning"]
+    return TuningSpec(
+        tuner=t["tuner"],
+        objective=t["objective"],
+        scenario=t["scenario"],
+        budget=t["budget"],
+        seed=t["seed"],
+        jobs=t["jobs"],
+        structure=PID(t["derivative"], t["filter_n"]),
+        options={str(k): dict(opts) for k, opts in v["tuners"].items()},
+        bounds=dict(data.get("bounds", {})),  # as given: `tuning.run.bounds_for` reads them
+    )
+
+
+def _units(v: dict[str, Any]) -> Units:
+    y, u = schema.DEFAULT_UNITS[v["plant"]["kind"]]
+    given = v["units"]
+    return Units(y if given["y"] is None else given["y"], u if given["u"] is None else given["u"])
 
 
 def parse_override(text: str) -> tuple[list[str], Any]:

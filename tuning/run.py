@@ -132,7 +132,7 @@ def problem_from_config(
     spec = cfg.tuning
     return Problem(
         cfg.loop,
-        cfg.scenario(scenario or spec.scenario),
+        cfg.scenario(scenario or cfg.default_scenario(closed_loop=True)),
         resolve_objective(objective if objective is not None else spec.objective),
         bounds_for(cfg.loop, spec.bounds),
         budget if budget is not None else spec.budget,
