@@ -3,24 +3,87 @@
 import control as ct
 import numpy as np
 import pytest
+from scipy import linalg
 
 from tuning.errors import ConfigError
 from tuning.plant import QuarterCar, plant_from_ss, plant_from_tf
 
+# Tolerances below are rounding bounds (Higham, Accuracy and Stability of Numerical Algorithms):
+# u is the unit roundoff of IEEE-754 doubles, gamma(m) = m u / (1 - m u) bounds m roundings.
+U = np.finfo(float).eps / 2
+
+
+def _gamma(m):
+    return m * U / (1 - m * U)
+
+
+def _horner_rel(p, s):
+    """Relative error bound of np.polyval(p, s), complex s: gamma(4 deg + 2) sum|p_i||s|^i / |p(s)|
+    (2 roundings per Horner step, a complex product costing up to 2 more)."""
+    d = len(p) - 1
+    return _gamma(4 * d + 2) * np.polyval(np.abs(p), abs(s)) / abs(np.polyval(p, s))
+
+
+def _solve_rel_bound(A, col, C, s):
+    """Relative error bound of C (sI - A)^-1 col computed by np.linalg.solve (LU, partial pivoting).
+
+    Componentwise (Higham Thm 9.4): |x^ - x| <= gamma(3n) |M^-1| |L||U| |x|, here gamma(4n) for
+    complex arithmetic, plus u |M^-1| (|M||x| + |col|) for the rounding of sI - A and of the data
+    (each entry of A and col a rounded quotient), plus gamma(n + 2) for the dot product with C;
+    first order in u, doubled to cover the second-order terms and the computed |M^-1|.
+    """
+    n = A.shape[0]
+    M = s * np.eye(n) - A
+    x = np.linalg.solve(M, col)
+    P, L, Uf = linalg.lu(M)
+    Mi = np.abs(np.linalg.inv(M))
+    dx = _gamma(4 * n) * Mi @ (np.abs(P) @ np.abs(L) @ np.abs(Uf) @ np.abs(x))
+    dx += U * Mi @ (np.abs(M) @ np.abs(x) + np.abs(col))
+    return 2 * (np.abs(C) @ dx + _gamma(n + 2) * np.abs(C) @ np.abs(x)) / abs(C @ x)
+
+
+def _charpoly_error(X, s):
+    """Absolute error bound of det(sI - X) computed as np.poly(X) (eigenvalues) evaluated at s.
+
+    LAPACK's QR algorithm gives the eigenvalues of Xb + dX, Xb the balanced X (a diagonal
+    similarity, exact in binary), ||dX||_F <= p(n) u ||Xb||_F with p(n) "a modestly growing
+    function of n" (LAPACK Users' Guide, 4.8), taken here as n^2; to first order det(sI - X)
+    then moves by at most ||adj(sI - Xb)||_F ||dX||_F. Multiplying out the n factors (s - lam)
+    and evaluating adds gamma(2n + 2) prod(|s| + |lam|).
+    """
+    n = X.shape[0]
+    Xb, _ = linalg.matrix_balance(X, permute=False)
+    M = s * np.eye(n) - Xb
+    adj = np.linalg.det(M) * np.linalg.inv(M)
+    lam = np.linalg.eigvals(X)
+    eig = n * n * U * np.linalg.norm(Xb) * np.linalg.norm(adj)
+    return eig + _gamma(2 * n + 2) * np.prod(abs(s) + np.abs(lam))
+
+
+def _ss2tf_rel_bound(A, B, C, num, den, s):
+    """Relative error bound of scipy's ss2tf (num = poly(A - B C) - poly(A), den = poly(A)) at s,
+    against the exact num/den; num, den exact coefficients (monic den)."""
+    n_s, d_s = abs(np.polyval(num, s)), abs(np.polyval(den, s))
+    e_den = _charpoly_error(A, s)
+    e_num = _charpoly_error(A - np.outer(B, C), s) + e_den
+    return e_num / n_s + e_den / d_s + _horner_rel(num, s) + _horner_rel(den, s)
+
 
 def test_gp_numerator_is_table2():
-    # Table 2: Gp numerator 283 s^2 + 124660 (Ms + Mus = 283, Kus = 124660), exactly
+    # Table 2: Gp numerator 283 s^2 + 124660 (Ms + Mus = 283, Kus = 124660), exactly: sums of
+    # integers below 2^53 are exact in IEEE-754 doubles on any CPU
     assert QuarterCar().gp().num.tolist() == [283.0, 0.0, 124660.0]
 
 
 def test_gd_numerator_is_table2():
-    # Table 2: Gd numerator -30292380 s^2 (= -Kus * Ms), exactly
+    # Table 2: Gd numerator -30292380 s^2 (= -Kus * Ms), exactly (an integer product < 2^53)
     assert QuarterCar().gd().num.tolist() == [-30292380.0, 0.0, 0.0]
 
 
 def test_denominator_is_table2_expression():
     # Table 2's denominator, multiplied out here independently of the code's formula:
-    # (243 s^2 + 370 s + 14671)(40 s^2 + 370 s + 139331) - (370 s + 14671)^2
+    # (243 s^2 + 370 s + 14671)(40 s^2 + 370 s + 139331) - (370 s + 14671)^2; exact equality:
+    # integer products and sums below 2^53 (at most 2e9 here) are exact on any IEEE-754 CPU
     expected = np.convolve([243, 370, 14671], [40, 370, 139331]).astype(float)
     expected[2:] -= np.convolve([370, 14671], [370, 14671])
     assert np.array_equal(QuarterCar().denominator(), expected)
@@ -29,27 +92,37 @@ def test_denominator_is_table2_expression():
 
 @pytest.mark.parametrize("s", [0.1j, 1j, 20j, 3 + 5j, 100j])
 def test_state_space_matches_transfer_functions(s):
-    # eq. (6) against eq. (5) evaluated directly, C (sI - A)^-1 B, to rounding (1e-10: the
-    # solve loses ~cond(sI - A) * eps at low frequency)
+    # eq. (6) against eq. (5) evaluated directly, C (sI - A)^-1 B, to the rounding bound of
+    # both: the LU solve's componentwise bound (up to 6e-10 for Gd at 0.1j, where y = Zs - Zus
+    # is a small difference of two states that both follow the road) and Horner's on the
+    # closed-form polynomials
     car = QuarterCar()
     A, B, E, C, _ = car.state_space()
     for col, tf in ((B, car.gp()), (E, car.gd())):
         direct = C @ np.linalg.solve(s * np.eye(4) - A, col)
-        assert abs(tf(s) - direct) <= 1e-10 * abs(direct)
+        tol = _solve_rel_bound(A, col, C, s) + _horner_rel(tf.num, s) + _horner_rel(tf.den, s)
+        assert tol < 1e-9  # a bound that still says something
+        assert abs(tf(s) - direct) <= tol * abs(direct)
 
 
 def test_python_control_ss2tf_agrees_away_from_the_zeros():
-    # python-control's numerical ss->tf leaves ~1e-15 s^3 terms (why the code uses the closed
-    # form); away from the zeros at +-20.99j it agrees with eq. (6) to 1e-8
+    # python-control's numerical ss->tf (scipy's poly(A - B C) - poly(A) without slycot) leaves
+    # ~1e-15 s^3 terms (why the code uses the closed form); away from the zeros at +-20.99j it
+    # agrees with eq. (6) to the rounding bound of its characteristic polynomials (~1e-9),
+    # plus that of the data (A, B hold rounded quotients; the solve's bound includes it)
     car = QuarterCar()
     A, B, _, C, _ = car.state_space()
     sys = ct.ss2tf(ct.ss(A, B[:, None], C[None], [[0.0]]))
+    num, den = car.gp().num / 9720, car.gp().den / 9720
     for s in (0.1j, 1j, 3 + 5j):
-        assert abs(car.gp()(s) - complex(sys(s))) <= 1e-8 * abs(car.gp()(s))
+        tol = _ss2tf_rel_bound(A, B, C, num, den, s) + _solve_rel_bound(A, B, C, s)
+        assert tol < 1e-8
+        assert abs(car.gp()(s) - complex(sys(s))) <= tol * abs(car.gp()(s))
 
 
 def test_static_deflection_closed_form():
-    # Gp(0) = Kus / (Ks Kus) = 1/Ks: 3500 N settles at 3500/14671 = 0.2386 m (Section 2.4)
+    # Gp(0) = Kus / (Ks Kus) = 1/Ks: 3500 N settles at 3500/14671 = 0.2386 m (Section 2.4);
+    # three correctly rounded operations on exact integers (1e-12 >> 3 u = 3.3e-16, any CPU)
     assert QuarterCar().linear_plant().dc_gain() * 3500 == pytest.approx(3500 / 14671, rel=1e-12)
     assert 3500 / 14671 == pytest.approx(0.2386, abs=5e-5)
 
@@ -64,15 +137,12 @@ def test_generic_tf_plant_matches_python_control():
     p = plant_from_tf([2.0, 1.0], [1.0, 3.0, 2.0, 0.5])
     ref = ct.tf([2.0, 1.0], [1.0, 3.0, 2.0, 0.5])
     sys = ct.ss2tf(ct.ss(p.A, p.B[:, None], p.C[None], [[p.D]]))
+    # the canonical form's entries are the exact coefficients (den monic), so the error is
+    # scipy's ss2tf rounding, bounded as above (~1e-13 here)
     for s in (0.3j, 2j, 1 + 1j):
-        assert abs(complex(sys(s)) - complex(ref(s))) <= 1e-12 * abs(complex(ref(s)))
-
-
-U = np.finfo(float).eps / 2  # unit roundoff of IEEE-754 double precision
-
-
-def _gamma(m):
-    return m * U / (1 - m * U)
+        tol = _ss2tf_rel_bound(p.A, p.B, p.C, [2.0, 1.0], [1.0, 3.0, 2.0, 0.5], s)
+        assert tol < 1e-11
+        assert abs(complex(sys(s)) - complex(ref(s))) <= tol * abs(complex(ref(s)))
 
 
 def _leverrier_magnitudes(A, col, C):
