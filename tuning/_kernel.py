@@ -9,18 +9,44 @@ the dimension known only at run time (measured while writing it: 1,500 against 5
 candidates/s for the state update alone, one core). Each variant (n, B) is a copy of
 ``_step.py`` with its constants replaced, written to ``$TUNING_CACHE_DIR`` (default
 ``~/.cache/tuning``) and compiled by numba with ``cache=True``: once per machine, not per process.
+
+A cold cache costs about 1.4 s of compiling per variant on the development machine (numba's
+typing and lowering about 0.8 s, LLVM about 0.6 s; the first compile of a process about 0.5 s
+more), and a command needs several (`tuning simulate configs/paper.toml`: four; `tuning tune`:
+five). So that a first run does not pay them one after the other:
+
+- `prepare` (called by the CLI before it simulates) finds which variants a command will need
+  and, when some are missing from the cache, says so once on stderr and starts helper
+  processes that compile them in the background, last needed first, while this process
+  compiles the first needed on demand and goes on working;
+- a lock file per variant makes every process (this one, the helpers, joblib's workers, the
+  cells of `tuning compare`) wait for a variant another process is compiling and then load
+  it from the cache, instead of compiling it a second time.
 """
 
 from __future__ import annotations
 
+import atexit
 import hashlib
 import importlib.util
+import math
 import os
+import signal
+import socket
+import subprocess
 import sys
 import tempfile
-from collections.abc import Callable
+import time
+import uuid
+from collections.abc import Callable, Iterable, Iterator
+from contextlib import contextmanager
 from functools import cache
 from pathlib import Path
+from types import ModuleType
+from typing import Any
+
+from numba import types as nbt
+from numba.core import event as nb_event
 
 from tuning import _step
 from tuning._step import (  # noqa: F401  (re-exported: rows of the kernel's output)
@@ -51,11 +77,33 @@ def block_size(S: int) -> int:
     return 4 if S <= 4 else 16
 
 
+#: the one signature every variant is compiled for (what `tuning.simulate` passes)
+#: (the scenario's samples ``w`` and ``r`` are read-only arrays)
+_A2, _A3 = nbt.Array(nbt.float64, 2, "C"), nbt.Array(nbt.float64, 3, "C")
+_R1, _R2 = (nbt.Array(nbt.float64, d, "C", readonly=True) for d in (1, 2))
+_F = nbt.float64
+SIGNATURE = (_A3, _A3, _A2, _A2, _A2, _A2, _R2, _R1, _F, _F, _F, _A2, _A2, _A2)
+
+#: compile time of one variant, s, for the estimate on stderr (measured on the development
+#: machine: 1.3–1.9 s per variant, plus about 0.5 s for the first compile of a process)
+SECONDS_PER_VARIANT = 1.5
+
+#: a lock older than this is abandoned (its holder was killed, or lives on another host), s
+STALE_LOCK_S = 600.0
+
+_TREE = "TUNING_KERNEL_TREE"  # names the process tree, so that it prints the notice once
+_ROOT = _TREE not in os.environ
+if _ROOT:  # children (helpers, joblib's workers) inherit it from the process environment
+    os.environ[_TREE] = f"{os.getpid()}-{uuid.uuid4().hex[:8]}"
+
+_helpers: list[subprocess.Popen] = []
+_planned: set[tuple[int, int]] = set()  # variants `prepare` has already seen in this process
+
+
+@cache
 def _cache_dir() -> Path:
-    base = os.environ.get("TUNING_CACHE_DIR") or os.path.join(
-        os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "tuning"
-    )
-    path = Path(base) / "kernels"
+    """The directory of the variant files; a new temporary one if it cannot be written."""
+    path = _base_dir()
     try:
         path.mkdir(parents=True, exist_ok=True)
         probe = path / f".probe-{os.getpid()}"
@@ -66,9 +114,16 @@ def _cache_dir() -> Path:
         return Path(tempfile.mkdtemp(prefix="tuning-kernels-"))
 
 
+def _base_dir() -> Path:
+    base = os.environ.get("TUNING_CACHE_DIR") or os.path.join(
+        os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "tuning"
+    )
+    return Path(base) / "kernels"
+
+
 @cache
-def kernel(n: int, block: int = 16) -> Callable[..., None]:
-    """The kernel variant for loops of ``n`` states and ``block`` lanes (see `tuning._step`)."""
+def _module(n: int, block: int) -> ModuleType:
+    """The variant (n, block) as an imported module, not compiled yet."""
     template = Path(_step.__file__).read_text(encoding="utf-8")
     text = template.replace("\nN = 7  #", f"\nN = {int(n)}  #", 1).replace(
         "\nB = 16  #", f"\nB = {int(block)}  #", 1
@@ -84,4 +139,267 @@ def kernel(n: int, block: int = 16) -> Callable[..., None]:
     module = importlib.util.module_from_spec(spec)
     sys.modules[name] = module  # numba's on-disk cache re-imports the module by name
     spec.loader.exec_module(module)
+    return module
+
+
+@cache
+def kernel(n: int, block: int = 16) -> Callable[..., None]:
+    """The kernel variant for loops of ``n`` states and ``block`` lanes (see `tuning._step`).
+
+    Compiled for `SIGNATURE` before it is returned: loaded from the on-disk cache, or
+    compiled here (and cached), or, while another process holds the variant's lock, loaded
+    once that process has compiled it.
+    """
+    module = _module(n, block)
+    _ensure(module, wait=True)
     return module.step_batch
+
+
+def _cached(module: ModuleType) -> bool | None:
+    """Whether numba's cache holds the variant for this machine; None if it cannot tell.
+
+    Reads numba's index without loading the code (numba's own, private, cache objects:
+    None if a numba version has changed them).
+    """
+    try:
+        disp = module.step_batch
+        cache_ = disp._cache
+        key = cache_._index_key(SIGNATURE, disp.targetctx.codegen())
+        return key in cache_._cache_file._load_index()
+    except Exception:  # noqa: BLE001  (anything from numba's internals: cannot tell)
+        return None
+
+
+def _ensure(module: ModuleType, wait: bool) -> bool:
+    """Compile (or load) the variant in this process; False if not done (lock held, no wait)."""
+    disp = module.step_batch
+    if tuple(SIGNATURE) in disp.overloads:
+        return True
+    if _cached(module):
+        disp.compile(SIGNATURE)  # loads it
+        return True
+    with _locked(Path(module.__file__).with_suffix(".lock"), wait) as got:
+        if got:
+            disp.compile(SIGNATURE)  # loads it if the lock's previous holder compiled it
+        return got
+
+
+@contextmanager
+def _locked(path: Path, wait: bool) -> Iterator[bool]:
+    """Hold the lock file ``path``; yields False when another process holds it and not ``wait``.
+
+    A lock whose holder is dead (same host) or that is older than `STALE_LOCK_S` is removed.
+    Where no lock file can be made at all (a read-only directory), yields True unlocked.
+    """
+    while True:
+        try:
+            fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+        except FileExistsError:
+            if _stale(path):
+                path.unlink(missing_ok=True)
+                continue
+            if not wait:
+                yield False
+                return
+            for h in _helpers:
+                h.poll()  # reap a helper that died, so that its lock shows as stale
+            time.sleep(0.05)
+            continue
+        except OSError:
+            yield True
+            return
+        try:
+            os.write(fd, f"{socket.gethostname()} {os.getpid()}".encode())
+        finally:
+            os.close(fd)
+        try:
+            yield True
+        finally:
+            path.unlink(missing_ok=True)
+        return
+
+
+def _stale(path: Path) -> bool:
+    """Whether the lock ``path`` was left by a dead process (or is older than `STALE_LOCK_S`)."""
+    try:
+        host, pid = path.read_text().split()
+        age = time.time() - path.stat().st_mtime
+    except (OSError, ValueError):
+        return False  # just removed, or not written yet: look again
+    if age > STALE_LOCK_S:
+        return True
+    if host != socket.gethostname():
+        return False
+    try:
+        os.kill(int(pid), 0)
+    except ProcessLookupError:
+        return True
+    except (OSError, ValueError):
+        return False
+    return False
+
+
+def _notice(n_missing: int | None = None, parallel: int = 1) -> None:
+    """Say on stderr, once per process tree and only on a terminal, that kernels compile.
+
+    Only on a terminal, like the progress bar: logs and pipes stay clean, and a bad input
+    still gives exactly one line on stderr.
+    """
+    stream = sys.stderr
+    if stream is None or not getattr(stream, "isatty", lambda: False)():
+        return
+    marker = _cache_dir() / f".notice-{os.environ.get(_TREE, os.getpid())}"
+    try:
+        os.close(os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644))
+    except FileExistsError:
+        return
+    except OSError:
+        pass
+    if n_missing:
+        s = SECONDS_PER_VARIANT * math.ceil(n_missing / parallel) + 0.5
+        about = f"about {max(1, round(s))} s"
+    else:
+        about = f"about {SECONDS_PER_VARIANT:g} s per kernel"
+    print(
+        f"tuning: compiling the simulation kernels for this machine (once, {about})...",
+        file=stream,
+        flush=True,
+    )
+
+
+class _CompileListener(nb_event.Listener):
+    """Numba's compile events: the notice when a variant is really compiled, wherever."""
+
+    def on_start(self, event: nb_event.Event) -> None:
+        disp = (event.data or {}).get("dispatcher")
+        name = getattr(getattr(disp, "py_func", None), "__module__", "") or ""
+        if name.startswith("tuning_step_"):
+            _notice()
+
+    def on_end(self, event: nb_event.Event) -> None:
+        pass
+
+
+nb_event.register("numba:compile", _CompileListener())
+
+
+def _cpus() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:
+        return os.cpu_count() or 1
+
+
+def variants(
+    loop: Any,
+    controllers: Iterable[tuple[Any, Any]] = (),
+    *,
+    tuned: Any = None,
+    batch: int = 16,
+) -> list[tuple[int, int]]:
+    """The kernel variants (n, block) that simulating these controllers on ``loop`` uses.
+
+    Parameters
+    ----------
+    loop : tuning.loop.Loop
+    controllers : iterable of (PID or IMC, Gains or None)
+        Controllers simulated one at a time (S = 1), e.g. a config's controllers.
+    tuned : PID, optional
+        The structure of a PID being tuned: its batches and its final response.
+    batch : int
+        Candidates per batch of the tuner (1 for the tuning rules).
+
+    Returns
+    -------
+    list of (int, int)
+        In the order they are first needed, without repeats.
+    """
+    from tuning.simulate import batches  # here: tuning.simulate imports this module
+
+    found: list[tuple[int, int]] = []
+    if tuned is not None:
+        (_, b), *_ = batches(loop, tuned, [[1.0, 1.0, 1.0]])  # kc, ti, td: a full PID
+        found += [(b.A.shape[1], block_size(batch)), (b.A.shape[1], 1)]
+    for controller, gains in controllers:
+        K = None if gains is None else gains.as_row()[None]
+        found += [(b.A.shape[1], 1) for _, b in batches(loop, controller, K)]
+    return list(dict.fromkeys(found))
+
+
+def prepare(
+    loop: Any,
+    controllers: Iterable[tuple[Any, Any]] = (),
+    *,
+    tuned: Any = None,
+    batch: int = 16,
+) -> None:
+    """Make ready the kernel variants a command will need (see `variants` for the parameters).
+
+    Costs a few index reads when they are all cached. Otherwise: says once on stderr that
+    kernels are being compiled, and starts helper processes (one core less than this
+    process may use) that compile the missing variants in the background, the last needed
+    first; this process compiles the variants no helper has started when it needs them.
+    Returns at once; never raises for a failed helper (the variant is then compiled here).
+    """
+    try:
+        _prepare(variants(loop, controllers, tuned=tuned, batch=batch))
+    except Exception:  # noqa: BLE001  (a pre-compile is an optimisation, never an error)
+        pass
+
+
+def _prepare(todo: list[tuple[int, int]]) -> None:
+    todo = [v for v in todo if v not in _planned]
+    _planned.update(todo)
+    state = {v: _cached(_module(*v)) for v in todo}
+    missing = [v for v in todo if state[v] is False]
+    if not missing:
+        return
+    helpers = min(_cpus(), len(missing)) - 1
+    if _cache_dir() != _base_dir():  # a private temporary cache: helpers would not see it
+        helpers = 0
+    _notice(len(missing), helpers + 1)
+    last_first = missing[::-1]
+    for i in range(helpers):
+        k = i * len(last_first) // helpers
+        order = last_first[k:] + last_first[:k]
+        args = [f"{n}x{b}" for n, b in order]
+        code = "import sys; from tuning._kernel import _compile; _compile(sys.argv[1:])"
+        try:
+            _helpers.append(
+                subprocess.Popen(
+                    [sys.executable, "-c", code, *args],
+                    stdin=subprocess.DEVNULL,
+                    stdout=subprocess.DEVNULL,
+                    stderr=subprocess.DEVNULL,
+                )
+            )
+        except OSError:
+            break
+
+
+def _compile(specs: list[str]) -> None:
+    """A helper process: compile the variants ``["NxB", ...]`` that nobody else compiles."""
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # release the lock on terminate
+    for spec in specs:
+        n, b = (int(x) for x in spec.split("x"))
+        module = _module(n, b)
+        if _cached(module) is False:
+            _ensure(module, wait=False)
+
+
+@atexit.register
+def _stop_helpers() -> None:
+    """At exit: stop the helpers still compiling (a variant this run did not need)."""
+    for h in _helpers:
+        if h.poll() is None:
+            h.terminate()
+    for h in _helpers:
+        try:
+            h.wait(timeout=2.0)
+        except subprocess.TimeoutExpired:
+            h.kill()
+    if _ROOT:
+        try:
+            (_base_dir() / f".notice-{os.environ.get(_TREE)}").unlink(missing_ok=True)
+        except OSError:
+            pass
