@@ -6,10 +6,13 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from tuning import compare
 from tuning.config import load
+from tuning.run import problem_from_config
+from tuning.simulate import batches
 
 from conftest import PAPER
 
@@ -59,20 +62,58 @@ def test_plan_gives_rules_one_seed():
 
 def _small_run():
     # a short horizon and budget, fixed seeds: seconds, yet every tuner really runs
-    cfg = load(PAPER, ["scenarios.1.horizon=30.0"])
+    cfg = load(PAPER, [f"scenarios.1.horizon={HORIZON}"])
     cells = compare.plan(
         ["ziegler-nichols", "random", "ga", "de", "bayes"], 2, ["1"], ["ise", "itae"]
     )
     recs = compare.run(cfg.data, cells, 64, jobs=2)
-    return [
-        {k: r[k] for k in ("tuner", "seed", "objective", "cost", "gains", "n_evals")} for r in recs
-    ]
+    keys = ("tuner", "seed", "objective", "cost", "gains", "n_evals", "trace_cost")
+    return [{k: r[k] for k in keys} for r in recs]
+
+
+HORIZON, DT = 30.0, 0.01  # the golden run's scenario 1: 3,000 steps
+PENALTY = 1e10  # the cost of an unstable candidate (tuning.problem), the same on any CPU
+
+
+def _rescore(cfg, rec):
+    """The cost of a record's gains, scored again here, and its rounding tolerance (relative).
+
+    Tolerance, a first-order estimate of the simulator's rounding: one step of the recursion
+    x <- Phi x + Gamma w rounds by at most gamma(n + 2) of its terms, and the stable recursion
+    carries an error forward with a gain of at most kappa(V), the condition number of the loop's
+    eigenvector matrix (||Phi^j|| <= kappa(V) for a stable loop); over K steps the state is off
+    by K kappa(V) gamma(n + 2) relative. Phi's own rounding (expm) is of the same order and
+    propagates the same way (x 2), and a squared or absolute error doubles it (x 2).
+    """
+    problem = problem_from_config(cfg, scenario="1", objective=rec["objective"], budget=1, jobs=1)
+    K = np.array([[rec["gains"][k] for k in ("kc", "ti", "td")]])
+    cost = float(problem.evaluate(K)[0])
+    ((_, batch),) = batches(problem.loop, problem.structure, K)
+    n = batch.A.shape[1]
+    kappa = np.linalg.cond(np.linalg.eig(batch.A[0])[1])
+    u = np.finfo(float).eps / 2
+    steps = round(HORIZON / DT)
+    return cost, 4 * steps * kappa * (n + 2) * u / (1 - (n + 2) * u)
 
 
 @pytest.mark.slow
 def test_golden_comparison_has_not_drifted():
     # expected values: recorded by this test with TUNING_UPDATE_GOLDEN=1 (re-record only after
-    # an intended change of a tuner, the simulator or the config); 1e-9 relative
+    # an intended change of a tuner, the simulator or the config). What holds on any CPU:
+    # 1. re-scoring the golden gains gives the golden costs to the simulator's rounding
+    #    (tolerance from _rescore, ~1e-6 relative at most): catches any drift of the
+    #    simulator, the objectives or the config, whatever the tuners do;
+    # 2. the golden run is rank-robust: in every cell's history, any two different costs
+    #    (penalties aside) differ by more than twice that tolerance (8.7e-6 relative at least
+    #    when recorded). The tuners use costs only through comparisons (GA tournaments and
+    #    elitism, DE's trial against target, TPE's and CMA-ES's ranks), so a machine whose
+    #    costs are within the tolerance makes the same choices and ends with the same gains;
+    # 3. hence the tuners' results must match: n_evals exactly, costs to the tolerance, gains
+    #    to 1e-9 (the same arithmetic on the same choices; numpy's SIMD exp/log/pow differ
+    #    between CPUs by a few ulp, some 1e-14 over a run's few hundred such operations).
+    # Not guaranteed: a candidate whose loop sits within rounding of the stability threshold,
+    # or DE's convergence test (std of the costs against a tolerance) landing within rounding
+    # of its threshold, could still go another way; neither happens in the golden run.
     got = _small_run()
     if os.environ.get("TUNING_UPDATE_GOLDEN"):
         GOLDEN.write_text(json.dumps(got, indent=1) + "\n")
@@ -81,12 +122,19 @@ def test_golden_comparison_has_not_drifted():
     assert [(r["tuner"], r["seed"], r["objective"]) for r in got] == [
         (r["tuner"], r["seed"], r["objective"]) for r in expected
     ]
-    for g, e in zip(got, expected, strict=True):
+    cfg = load(PAPER, [f"scenarios.1.horizon={HORIZON}"])
+    scored = [_rescore(cfg, e) for e in expected]
+    worst = max(tol for _, tol in scored)
+    for g, e, (cost, tol) in zip(got, expected, scored, strict=True):
         where = f"{e['tuner']} seed {e['seed']} {e['objective']}"
+        assert abs(cost - e["cost"]) <= tol * e["cost"], (where, cost, e["cost"], tol)
+        distinct = np.unique([c for c in e["trace_cost"] if c is not None and c < PENALTY])
+        gaps = np.diff(distinct) / distinct[1:]
+        assert gaps.size == 0 or gaps.min() > 2 * worst, (where, "near-tie", gaps.min(), worst)
         assert g["n_evals"] == e["n_evals"], where
-        assert g["cost"] == pytest.approx(e["cost"], rel=1e-9), where
+        assert abs(g["cost"] - e["cost"]) <= tol * e["cost"], (where, g["cost"], e["cost"])
         for k in ("kc", "ti", "td"):
-            assert g["gains"][k] == pytest.approx(e["gains"][k], rel=1e-9), where
+            assert abs(g["gains"][k] - e["gains"][k]) <= 1e-9 * abs(e["gains"][k]), (where, k)
 
 
 def test_cli_compare_json_and_files(tmp_path):
