@@ -17,7 +17,8 @@ import platform
 import time
 from pathlib import Path
 
-from tuning import compare, report
+from tuning import comparison as compare
+from tuning import report
 from tuning.cli import DEFAULT_TUNERS
 from tuning.config import load
 

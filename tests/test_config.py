@@ -178,8 +178,10 @@ def _tables():
         ("plant", schema.QUARTER_CAR, {}),
         ("plant", schema.TF, {"kind": "tf", "num": [1.0], "den": [1.0, 1.0]}),
         ("plant", schema.SS, {"kind": "ss", "A": [[-1.0]], "B": [1.0], "C": [1.0]}),
-        ("actuator", schema.ACTUATOR, {}),
-        ("sensor", schema.SENSOR, {}),
+        ("actuator", schema.ACTUATOR.tables["lag"], {}),
+        ("actuator", schema.ACTUATOR.tables["none"], {"kind": "none"}),
+        ("sensor", schema.SENSOR.tables["lag"], {}),
+        ("sensor", schema.SENSOR.tables["none"], {"kind": "none"}),
         ("simulation", schema.SIMULATION, {}),
         ("controllers.P", schema.PID_TABLE, {"kc": 1.0}),
         ("controllers.IMC", schema.IMC_TABLE, {"kind": "imc"}),
@@ -201,6 +203,19 @@ def _with_table(path, tbl):
         node = node.setdefault(k, {})
     node[last] = copy.deepcopy(tbl)
     return data
+
+
+def test_actuator_and_sensor_may_be_absent():
+    cfg = build(
+        {
+            "plant": {"kind": "tf", "num": [1.0], "den": [1.0, 1.0]},
+            "actuator": {"kind": "none"},
+            "sensor": {"kind": "none"},
+        }
+    )
+    assert cfg.loop.tau_v is None and cfg.loop.tau_m is None
+    with pytest.raises(ConfigError, match="it is a key of kind = 'lag'"):
+        build({"actuator": {"kind": "none", "tau": 1.0}})
 
 
 @pytest.mark.parametrize("path,table,minimal", _tables(), ids=lambda x: getattr(x, "path", None))
@@ -228,8 +243,8 @@ def test_every_key_is_documented_and_checked(path, table, minimal):
 def test_defaults_come_from_the_schema():
     # an empty config builds the schema's defaults
     cfg = build({})
-    assert cfg.loop.tau_v == schema.ACTUATOR.key("tau").default
-    assert cfg.loop.tau_m == schema.SENSOR.key("tau").default
+    assert cfg.loop.tau_v == schema.ACTUATOR.tables["lag"].key("tau").default
+    assert cfg.loop.tau_m == schema.SENSOR.tables["lag"].key("tau").default
     qc = QuarterCar(**{k.name: k.default for k in schema.QUARTER_CAR.keys if k.name != "kind"})
     assert np.array_equal(cfg.loop.plant.A, qc.linear_plant().A)
     assert cfg.tuning == TuningSpec()

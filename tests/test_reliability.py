@@ -59,6 +59,8 @@ COMMON = ["--set", "scenarios.1.horizon=60.0", "--seed", "5", "--jobs", "1", "--
         ("ga", 4000, []),
         ("de", 3000, ["--set", "tuners.de.popsize=5"]),
         ("random", 3000, ["--set", "tuners.random.batch=50"]),
+        # bayes keeps its study in memory: a resumed run replays it from the seed like the others
+        ("bayes", 400, ["--set", "tuners.bayes.batch=4"]),
     ],
 )
 def test_kill_9_and_resume_equals_uninterrupted(tmp_path, tuner, budget, opts):
@@ -170,8 +172,78 @@ def test_resume_of_a_changed_run_is_refused(tmp_path):
     meta = json.loads((tmp_path / "run.json").read_text())
     meta["seed"] = 6  # another seed draws other candidates than the history holds
     (tmp_path / "run.json").write_text(json.dumps(meta))
+    # finished: the record no longer matches its run.json
+    r = run_cli("tune", "--resume", str(tmp_path), timeout=300)
+    assert r.returncode == 2 and "does not match" in r.stderr, r.stderr
+    # unfinished (killed before result.json): replay finds other candidates than recorded
+    (tmp_path / "result.json").unlink()
     r = run_cli("tune", "--resume", str(tmp_path), timeout=300)
     assert r.returncode == 2 and "left its checkpoint at batch 0" in r.stderr
+
+
+def test_resume_of_a_finished_run_leaves_its_record_untouched(tmp_path):
+    r = run_cli(
+        "tune",
+        str(PAPER),
+        "--tuner",
+        "random",
+        "--budget",
+        "32",
+        "--set",
+        "tuners.random.batch=16",
+        *COMMON,
+        "--out",
+        str(tmp_path),
+        timeout=300,
+    )
+    assert r.returncode == 0, r.stderr
+    files = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
+    again = run_cli("tune", "--resume", str(tmp_path), "--json", timeout=300)
+    assert again.returncode == 0, again.stderr
+    assert "is finished" in again.stderr and "wrote" not in again.stderr
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == files
+    a, b = json.loads(r.stdout), json.loads(again.stdout)
+    assert b == a  # wall_time_s included: the recorded run, not a new one
+
+
+def test_run_files_get_the_users_umask(tmp_path):
+    # mkstemp makes 0600 files; a run directory's files are the user's like any other file
+    r = subprocess.run(
+        f"umask 027 && {sys.executable} -m tuning.cli tune {PAPER} --tuner random --budget 16 "
+        f"--set tuners.random.batch=16 --set scenarios.1.horizon=30.0 --out {tmp_path}",
+        shell=True,
+        capture_output=True,
+        text=True,
+        env=ENV,
+        timeout=300,
+    )
+    assert r.returncode == 0, r.stderr
+    for name in ("run.json", "history.jsonl", "result.json"):
+        assert (tmp_path / name).stat().st_mode & 0o777 == 0o640, name
+
+
+def test_bayes_out_keeps_no_database(tmp_path):
+    # the run directory holds JSON only: nothing in it is unpickled on --resume
+    r = run_cli(
+        "tune",
+        str(PAPER),
+        "--tuner",
+        "bayes",
+        "--budget",
+        "24",
+        "--set",
+        "tuners.bayes.batch=8",
+        *COMMON,
+        "--out",
+        str(tmp_path),
+        timeout=300,
+    )
+    assert r.returncode == 0, r.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "history.jsonl",
+        "result.json",
+        "run.json",
+    ]
 
 
 def test_resume_without_checkpoint(tmp_path):
@@ -180,9 +252,10 @@ def test_resume_without_checkpoint(tmp_path):
 
 
 @pytest.mark.slow
-def test_bayes_resumes_from_its_sqlite_study(tmp_path):
+def test_bayes_with_a_storage_resumes_from_its_sqlite_study(tmp_path):
     import optuna
 
+    url = f"sqlite:///{tmp_path / 'study.db'}"
     p = tune(
         str(PAPER),
         "--tuner",
@@ -192,6 +265,8 @@ def test_bayes_resumes_from_its_sqlite_study(tmp_path):
         *COMMON,
         "--set",
         "tuners.bayes.batch=4",
+        "--set",
+        f"tuners.bayes.storage='{url}'",
         "--out",
         str(tmp_path),
     )
@@ -202,7 +277,7 @@ def test_bayes_resumes_from_its_sqlite_study(tmp_path):
     r = run_cli("tune", "--resume", str(tmp_path), "--json", timeout=600)
     assert r.returncode == 0, r.stderr
     assert json.loads(r.stdout)["n_evals"] == 400
-    study = optuna.load_study(study_name="tuning", storage=f"sqlite:///{tmp_path / 'study.db'}")
+    study = optuna.load_study(study_name="tuning", storage=url)
     complete = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
     assert len(complete) == 400 and done < 100
     assert all(t.state != optuna.trial.TrialState.RUNNING for t in study.trials)

@@ -3,12 +3,11 @@
 import io
 import json
 import math
-import sys
 
 import numpy as np
 import pytest
 
-import tuning.compare  # noqa: F401  (the module; `tuning.compare` may also name a function)
+from tuning import comparison as compare
 from tuning import report
 from tuning.config import ControllerSpec, build, load
 from tuning.controllers import Gains
@@ -17,8 +16,6 @@ from tuning.progress import ProgressBar
 from tuning.units import SUSPENSION, Units
 
 from conftest import PAPER
-
-compare = sys.modules["tuning.compare"]
 
 #: a generic plant without units: 2 / (s² + 0.8 s + 4), a PID with a gain that is not an integer
 TF = {

@@ -11,7 +11,6 @@ from typing import Any
 from tuning.errors import ConfigError
 
 EXIT_BAD_INPUT = 2
-DEFAULT_TUNERS = ("ziegler-nichols", "tyreus-luyben", "random", "ga", "de", "bayes")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -38,7 +37,11 @@ def _parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", parser_class=_Parser)
     s = sub.add_parser("simulate", help="simulate the controllers of a config on a scenario")
     s.add_argument("config", help="TOML config, e.g. configs/paper.toml")
-    s.add_argument("--scenario", default=None, help="scenario name (default: '1', else the first)")
+    s.add_argument(
+        "--scenario",
+        default=None,
+        help="scenario name (default: [tuning] scenario, else the config's first)",
+    )
     s.add_argument(
         "--controller",
         action="append",
@@ -56,11 +59,19 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--json", action="store_true", help="print one JSON document")
     s.add_argument("--plot", metavar="DIR", type=Path, help="write PNG figures into DIR")
     s.add_argument(
+        "--tmax",
+        type=float,
+        metavar="SECONDS",
+        help="with --plot: show 0 <= t <= SECONDS only (default: the whole horizon and a zoom "
+        "on the early transient)",
+    )
+    s.add_argument(
         "--result",
         metavar="FILE",
         action="append",
         default=[],
-        help="also simulate the controller of a tuning result (result.json or its DIR)",
+        help="also simulate the controller of a tuning result (result.json or its DIR), "
+        "beside the config's controllers (or those named by --controller)",
     )
     s.add_argument("--debug", action="store_true", help="show tracebacks")
 
@@ -68,7 +79,11 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("config", nargs="?", help="TOML config, e.g. configs/paper.toml")
     t.add_argument("--tuner", help="tuner name (see tuning list) or module:Class")
     t.add_argument("--objective", help="objective name (see tuning list) or module:function")
-    t.add_argument("--scenario", help="closed-loop scenario to tune on")
+    t.add_argument(
+        "--scenario",
+        help="closed-loop scenario to tune on (default: [tuning] scenario, else the config's "
+        "first closed-loop one)",
+    )
     t.add_argument("--budget", type=int, help="evaluations allowed")
     t.add_argument("--seed", type=int, help="random seed")
     t.add_argument("--jobs", type=int, help="worker processes (default: all cores)")
@@ -95,7 +110,10 @@ def _parser() -> argparse.ArgumentParser:
     c = sub.add_parser("compare", help="compare tuners over seeds, scenarios and objectives")
     c.add_argument("config", help="TOML config, e.g. configs/paper.toml")
     c.add_argument(
-        "--tuners", nargs="+", metavar="NAME", help=f"default: {' '.join(DEFAULT_TUNERS)}"
+        "--tuners",
+        nargs="+",
+        metavar="NAME",
+        help="default: ziegler-nichols tyreus-luyben random ga de bayes",
     )
     c.add_argument("--seeds", type=int, default=5, help="seeds per tuner (default 5)")
     c.add_argument("--budget", type=int, help="evaluations per run (default: the config's)")
@@ -130,33 +148,34 @@ def _simulate(args: argparse.Namespace) -> int:
     from tuning.config import load
 
     cfg = load(args.config, args.set)
-    if not cfg.scenarios:
-        raise ConfigError(
-            f"{cfg.source} defines no scenario; add e.g. [scenarios.1] setpoint = 0.05"
-        )
-    name = args.scenario or ("1" if "1" in cfg.scenarios else next(iter(cfg.scenarios)))
+    name = args.scenario or cfg.default_scenario()
     scenario = cfg.scenario(name)
     traj = args.plot is not None
-    if scenario.open_loop:
+    specs = [_result_spec(path) for path in args.result]
+    specs += [cfg.controller(n) for n in args.controller or cfg.controllers]
+    if scenario.open_loop or not specs:
         from tuning.simulate import simulate
 
+        # an open-loop scenario, or a config without controllers: the plant alone, driven by
+        # the scenario's force (or, in a closed-loop scenario, by u = the set-point signal)
         resp = simulate(cfg.loop, scenario, trajectories=traj)
-        if args.json:
+        if not scenario.open_loop:
             print(
-                json.dumps(
-                    {"scenario": name, "open_loop": report.open_loop_metrics(resp)}, indent=2
-                )
+                f"tuning: {cfg.source} has no controller: the plant in open loop, u = the "
+                f"set-point of scenario {name!r} (add [controllers.NAME] or --result DIR)",
+                file=sys.stderr,
             )
+        if args.json:
+            doc = {"scenario": name, "open_loop": report.open_loop_metrics(resp)}
+            print(json.dumps(doc, indent=2))
         else:
-            print(report.open_loop_table(scenario, resp))
+            print(report.open_loop_table(scenario, resp, units=cfg.units))
         if traj:
-            for f in report.plot_open_loop(args.plot, scenario, resp):
+            for f in report.plot_open_loop(
+                args.plot, scenario, resp, units=cfg.units, tmax=args.tmax
+            ):
                 print(f"wrote {f}", file=sys.stderr)
         return 0
-    names = args.controller or (list(cfg.controllers) if not args.result else [])
-    if not names and not args.result:
-        raise ConfigError(f"{cfg.source} defines no controller; add e.g. [controllers.P] kc = 1e5")
-    specs = [_result_spec(path) for path in args.result] + [cfg.controller(n) for n in names]
     results = {s.name: (s.gains, s.simulate(cfg.loop, scenario, traj)) for s in specs}
     if args.json:
         doc: dict[str, Any] = {"scenario": name, "controllers": {}}
@@ -164,9 +183,11 @@ def _simulate(args: argparse.Namespace) -> int:
             doc["controllers"][n] = {"gains": report.gains_json(g), **report.metrics(resp)}
         print(json.dumps(doc, indent=2))
     else:
-        print(report.closed_loop_tables(scenario, results))
+        print(report.closed_loop_tables(scenario, results, units=cfg.units))
     if traj:
-        for f in report.plot_closed_loop(args.plot, scenario, cfg.plot_groups, results):
+        for f in report.plot_closed_loop(
+            args.plot, scenario, cfg.plot_groups, results, units=cfg.units, tmax=args.tmax
+        ):
             print(f"wrote {f}", file=sys.stderr)
     return 0
 
@@ -187,108 +208,78 @@ def _result_spec(path: str):
     return _tuned_spec(tuner, gains, structure, f"from {path}")
 
 
-class SignalError(Exception):
-    """Raised in the main thread by SIGTERM, so that a run can save what it has."""
-
-    def __init__(self, code: int) -> None:
-        super().__init__(f"terminated by signal, exit code {code}")
-        self.code = code
-
-
-def _on_sigterm(signum, frame) -> None:
-    raise SignalError(128 + signum)
-
-
 def _tune(args: argparse.Namespace) -> int:
-    import signal
     import time
 
-    from tuning import report
-    from tuning.checkpoint import Checkpoint, replay_batches
-    from tuning.config import build, load
+    from tuning import report, session
+    from tuning.config import load
     from tuning.problem import WorkerError
-    from tuning.progress import ProgressBar
-    from tuning.run import problem_from_config, run_tuner
-    from tuning.tuners import make_tuner
 
+    flags = dict(progress=True, handle_sigterm=True, n_jobs=args.jobs)
     if args.resume:
         if args.config or args.tuner or args.objective or args.scenario or args.budget or args.set:
             raise ConfigError(
                 "--resume DIR takes the run from DIR/run.json; give no config or tuning flags"
             )
-        ckpt, batches = Checkpoint.open(args.resume)
-        meta = ckpt.meta
-        cfg = build(meta["config"], meta.get("source", str(args.resume)))
+        cfg = session.load_run(args.resume)[0]
+        finished = session.finished(args.resume) is not None
+        if finished:
+            print(
+                f"tuning: the run in {args.resume} is finished; its result as recorded "
+                "(nothing run, nothing written)",
+                file=sys.stderr,
+            )
         out = args.resume
+
+        def run():
+            return session.resume(args.resume, **flags)
+
     else:
         if not args.config:
             raise ConfigError(
                 "tuning tune needs a CONFIG (e.g. configs/paper.toml) or --resume DIR"
             )
         cfg = load(args.config, args.set)
-        spec = cfg.tuning
-        name = args.tuner or spec.tuner
-        meta = {
-            "config": cfg.data,
-            "source": cfg.source,
-            "tuner": name,
-            "options": spec.options.get(name, {}),
-            "objective": args.objective if args.objective is not None else spec.objective,
-            "scenario": args.scenario or spec.scenario,
-            "budget": args.budget if args.budget is not None else spec.budget,
-            "seed": spec.seed if args.seed is None else args.seed,
-        }
-        out = args.out
-        batches = []
-        if name == "bayes" and out is not None and "storage" not in meta["options"]:
-            # the study lives in DIR: Optuna's tools can read it, and --resume continues it
-            meta["options"] = dict(
-                meta["options"], storage=f"sqlite:///{(out / 'study.db').resolve()}"
-            )
-            (out / "study.db").unlink(missing_ok=True)
-    name = meta["tuner"]
-    tuner = make_tuner(name, meta["options"])
-    problem = problem_from_config(
-        cfg,
-        scenario=meta["scenario"],
-        objective=meta["objective"],
-        budget=meta["budget"],
-        jobs=args.jobs,
-    )
-    if getattr(tuner, "resumes_from_storage", False):
-        problem.preload(replay_batches(batches))
-    else:
-        problem.replay.extend(replay_batches(batches))
-    if out is not None:
-        ckpt = ckpt if args.resume else Checkpoint.start(out, meta)
-        problem.listeners.append(ckpt.append)
-    bar = ProgressBar(problem.budget)
-    problem.listeners.append(bar)
-    seed = meta["seed"]
-    previous = signal.signal(signal.SIGTERM, _on_sigterm)
-    t0 = time.perf_counter()
-    try:
-        result = run_tuner(tuner, problem, seed, config_digest=cfg.digest, name=name)
-    except (KeyboardInterrupt, SignalError) as exc:
-        bar.close()
-        code = exc.code if isinstance(exc, SignalError) else 130
-        return _save_interrupted(
-            problem, name, seed, cfg.digest, time.perf_counter() - t0, out, code
+        meta = session.plan(
+            cfg,
+            tuner=args.tuner,
+            objective=args.objective,
+            scenario=args.scenario,
+            budget=args.budget,
+            seed=args.seed,
         )
+        out = args.out
+        finished = False
+        elsewhere = Path(f"tuning-interrupted-{time.strftime('%Y%m%d-%H%M%S')}")
+
+        def run():
+            return session.start(cfg, meta, out=out, interrupted_to=elsewhere, **flags)
+
+    try:
+        result = run()
+    except session.RunInterrupted as exc:
+        if exc.result is None:
+            print("tuning: interrupted before any evaluation; nothing to save", file=sys.stderr)
+            return exc.code
+        how = (
+            f"resume with: tuning tune --resume {out}"
+            if out
+            else "rerun with --out DIR to be able to resume"
+        )
+        print(
+            f"tuning: interrupted after {exc.n_evals} of {exc.budget} evaluations; "
+            f"best so far {exc.result.cost:.6g} written to {exc.path}; {how}",
+            file=sys.stderr,
+        )
+        return exc.code
     except WorkerError as exc:
-        bar.close()
-        where = f"; its checkpoint is intact: tuning tune --resume {out}" if out else ""
-        print(f"tuning: error: {exc}{where}", file=sys.stderr)
+        print(f"tuning: error: {exc}", file=sys.stderr)
         return 1
-    finally:
-        signal.signal(signal.SIGTERM, previous)
-    bar.close()
-    scenario = problem.scenario
+    scenario = cfg.scenario(result.scenario)
     tuned = _tuned_spec(result.tuner, result.gains, result.structure)
     results = {tuned.name: (tuned.gains, tuned.simulate(cfg.loop, scenario))}
-    if out is not None:
-        path = result.write(out)
-        print(f"wrote {path}", file=sys.stderr)
+    if out is not None and not finished:
+        print(f"wrote {out / 'result.json'}", file=sys.stderr)
     if args.json:
         doc = {
             "tuner": result.tuner,
@@ -310,163 +301,101 @@ def _tune(args: argparse.Namespace) -> int:
         results[n] = (c.gains, c.simulate(cfg.loop, scenario))
     g = result.gains
     rate = result.n_evals / max(result.wall_time_s, 1e-9)
+    kc_unit = f" {cfg.units.kc}" if cfg.units.kc else ""
+    ti = "none" if g.ti is None else f"{report.sig(g.ti)} s"
+    td = "none" if g.td is None else f"{report.sig(g.td)} s"
     print(
         f"{result.tuner} on {result.objective} (scenario {result.scenario}, seed {result.seed}): "
-        f"Kc = {g.kc:.6g} N/m, τI = {g.ti if g.ti is None else f'{g.ti:.6g}'} s, "
-        f"τD = {g.td if g.td is None else f'{g.td:.6g}'} s"
+        f"Kc = {report.sig(g.kc)}{kc_unit}, τI = {ti}, τD = {td}"
     )
-    extra = "".join(f", {k} = {v:.6g}" for k, v in result.info.items())
+    units = {"ku": cfg.units.kc, "pu": "s"}
+    extra = "".join(
+        f", {k} = {report.sig(v)}" + (f" {units[k]}" if units.get(k) else "")
+        for k, v in result.info.items()
+    )
+    cost_unit = report.cost_unit(result.objective, cfg.units)
+    cost = report.sig(result.cost) + (f" {cost_unit}" if cost_unit else "")
     pen = ", ".join(f"{k}: {v}" for k, v in result.penalties.items()) or "none"
     print(
-        f"cost {result.cost:.6g} after {result.n_evals} evaluations in {result.wall_time_s:.2f} s "
+        f"cost {cost} after {result.n_evals} evaluations in {result.wall_time_s:.2f} s "
         f"({rate:,.0f}/s){extra}\npenalised candidates: {result.n_penalised} ({pen})\n"
     )
-    print(report.closed_loop_tables(scenario, results))
+    print(report.closed_loop_tables(scenario, results, units=cfg.units))
     return 0
 
 
-def _save_interrupted(problem, name, seed, digest, wall, out, code) -> int:
-    """Write the best result so far and the history; say how to resume; return ``code``."""
-    import time
-
-    from tuning.run import result_from
-
-    if problem.best_K is None:
-        print("tuning: interrupted before any evaluation; nothing to save", file=sys.stderr)
-        return code
-    gains, cost = problem.best()
-    result = result_from(problem, name, gains, cost, wall, seed, digest, interrupted=True)
-    target = out or Path(f"tuning-interrupted-{time.strftime('%Y%m%d-%H%M%S')}")
-    path = result.write(target)
-    how = (
-        f"resume with: tuning tune --resume {out}"
-        if out
-        else "rerun with --out DIR to be able to resume"
-    )
-    print(
-        f"tuning: interrupted after {problem.n_evals} of {problem.budget} evaluations; "
-        f"best so far {cost:.6g} written to {path}; {how}",
-        file=sys.stderr,
-    )
-    return code
-
-
 def _compare(args: argparse.Namespace) -> int:
-    import os
-    import signal
     import time
 
-    from tuning import compare, report
+    from tuning import report, session
     from tuning.config import load
-    from tuning.run import default_jobs
 
     cfg = load(args.config, args.set)
-    spec = cfg.tuning
-    tuners = args.tuners or list(DEFAULT_TUNERS)
-    scenarios = args.scenario or [spec.scenario]
-    objectives = args.objective or [spec.objective]
-    if any(not isinstance(o, str) for o in objectives):
-        raise ConfigError("compare takes objectives by name; give --objective NAME ...")
-    budget = args.budget if args.budget is not None else spec.budget
-    if budget < 1:
-        raise ConfigError(f"budget must be an integer >= 1 (got {budget})")
-    jobs = args.jobs or spec.jobs or default_jobs()
-    if jobs < 1:
-        raise ConfigError(f"jobs must be an integer >= 1 (got {jobs})")
-    cells = compare.plan(tuners, args.seeds, scenarios, objectives)
     tty = sys.stderr.isatty()
-    log = args.out / "cells.jsonl" if args.out else None
-    done_records: dict[tuple, dict] = {}
-    if args.resume:
-        if log is None or not log.exists():
-            raise ConfigError(
-                "--resume needs the --out DIR of an earlier compare (DIR/cells.jsonl)"
-            )
-        for line in log.read_text(encoding="utf-8").splitlines():
-            try:
-                rec = json.loads(line)
-            except ValueError:
-                continue  # torn by a crash: that cell runs again
-            if rec.get("budget") == budget and rec.get("config_digest") == cfg.digest:
-                done_records[compare.key(rec)] = rec
-    elif log is not None:
-        log.parent.mkdir(parents=True, exist_ok=True)
-        log.write_text("")
-    todo = [c for c in cells if compare.key(c) not in done_records]
-    finished: list[dict] = []
 
-    def on_done(done: int, total: int, rec: dict) -> None:
-        finished.append(rec)
-        if log is not None:
-            with open(log, "a", encoding="utf-8") as f:
-                f.write(json.dumps(dict(rec, budget=budget, config_digest=cfg.digest)) + "\n")
-                f.flush()
-                os.fsync(f.fileno())
+    def on_progress(done: int, total: int) -> None:
         if tty:
-            sys.stderr.write(f"\r{done + len(done_records)}/{len(cells)} runs")
+            sys.stderr.write(f"\r{done}/{total} runs")
             sys.stderr.flush()
 
-    previous = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
-        compare.run(cfg.data, todo, budget, jobs, on_done)
-    except (KeyboardInterrupt, SignalError) as exc:
-        code = exc.code if isinstance(exc, SignalError) else 130
-        target = args.out or Path(f"tuning-interrupted-{time.strftime('%Y%m%d-%H%M%S')}")
-        partial = list(done_records.values()) + finished
-        target.mkdir(parents=True, exist_ok=True)
-        doc = {
-            "budget": budget,
-            "seeds": args.seeds,
-            "interrupted": True,
-            "summary": compare.summarise(partial) if partial else [],
-            "cells": partial,
-        }
-        (target / "compare.json").write_text(json.dumps(doc, indent=1))
+        doc = session.compare(
+            cfg,
+            tuners=args.tuners,
+            seeds=args.seeds,
+            budget=args.budget,
+            scenarios=args.scenario,
+            objectives=args.objective,
+            n_jobs=args.jobs,
+            out=args.out,
+            resume=args.resume,
+            handle_sigterm=True,
+            interrupted_to=Path(f"tuning-interrupted-{time.strftime('%Y%m%d-%H%M%S')}"),
+            on_progress=on_progress,
+        )
+    except session.CompareInterrupted as exc:
         how = (
             "resume with the same command and --resume"
             if args.out
             else "rerun with --out DIR to be able to resume"
         )
         print(
-            f"\ntuning: interrupted after {len(partial)} of {len(cells)} runs; written to "
-            f"{target / 'compare.json'}; {how}",
+            f"\ntuning: interrupted after {exc.done} of {exc.total} runs; written to "
+            f"{exc.path}; {how}",
             file=sys.stderr,
         )
-        return code
-    finally:
-        signal.signal(signal.SIGTERM, previous)
+        return exc.code
     if tty:
         sys.stderr.write("\n")
-    by_key = {**done_records, **{compare.key(r): r for r in finished}}
-    records = [by_key[compare.key(c)] for c in cells]
-    summary = compare.summarise(records)
-    doc = {"budget": budget, "seeds": args.seeds, "config_digest": cfg.digest, "summary": summary}
+    summary = doc["summary"]
     if args.out:
-        args.out.mkdir(parents=True, exist_ok=True)
-        full = dict(doc, cells=records)
-        (args.out / "compare.json").write_text(json.dumps(full, indent=1))
-        files = report.plot_convergence(args.out, records)
+        files = report.plot_convergence(args.out, doc["cells"], units=cfg.units)
         for g in summary:
             results = _best_controllers(cfg, g, trajectories=True)
-            names = list(results)
             files += report.plot_closed_loop(
                 args.out / f"responses-{g['scenario']}-{g['objective']}",
                 cfg.scenario(g["scenario"]),
-                [names],
+                [list(results)],
                 results,
+                units=cfg.units,
             )
         for f in [args.out / "compare.json", *files]:
             print(f"wrote {f}", file=sys.stderr)
     if args.json:
-        print(json.dumps(doc, indent=2))
+        print(json.dumps({k: v for k, v in doc.items() if k != "cells"}, indent=2))
         return 0
-    print(report.compare_tables(summary))
-    for g in summary:
-        results = _best_controllers(cfg, g, trajectories=False)
-        for n, c in cfg.controllers.items():
-            results[n] = (c.gains, c.simulate(cfg.loop, cfg.scenario(g["scenario"])))
-        print(f"best controller of each tuner ({g['objective']}) beside the config's controllers:")
-        print(report.closed_loop_tables(cfg.scenario(g["scenario"]), results))
+    best = {
+        (g["scenario"], g["objective"]): _best_controllers(cfg, g, trajectories=False)
+        for g in summary
+    }
+    scenarios = {sc: cfg.scenario(sc) for sc in dict.fromkeys(g["scenario"] for g in summary)}
+    config_results = {
+        name: {n: (c.gains, c.simulate(cfg.loop, sc)) for n, c in cfg.controllers.items()}
+        for name, sc in scenarios.items()
+    }
+    print(
+        report.compare_report(summary, best, config_results, scenarios=scenarios, units=cfg.units)
+    )
     return 0
 
 

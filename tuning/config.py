@@ -172,7 +172,12 @@ def build(data: dict[str, Any], source: str = "<memory>") -> Config:
         Where it came from, for messages.
     """
     v = schema.check(data)
-    loop = Loop(_plant(v["plant"]), v["actuator"]["tau"], v["sensor"]["tau"])
+    act, sen = v["actuator"], v["sensor"]
+    loop = Loop(
+        _plant(v["plant"]),
+        act["tau"] if act["kind"] == "lag" else None,
+        sen["tau"] if sen["kind"] == "lag" else None,
+    )
     controllers = _controllers(v["controllers"])
     scenarios = _scenarios(v["scenarios"], v["simulation"])
     groups = v["plots"]["groups"]

@@ -545,12 +545,12 @@ def plot_open_loop(
 
 
 def compare_tables(summary: list[dict[str, Any]], *, units: Units = SUSPENSION) -> str:
-    """One text table per scenario × objective of a comparison (see `tuning.compare.summarise`).
+    """One text table per scenario × objective of a comparison (see `tuning.comparison.summarise`).
 
     Parameters
     ----------
     summary : list of dict
-        `tuning.compare.summarise` of the runs.
+        `tuning.comparison.summarise` of the runs.
     units : Units, optional
         Units of y and u: the cost's unit for a criterion objective (ISE: m²·s), Kc's unit.
     """
@@ -619,7 +619,7 @@ def compare_report(
     Parameters
     ----------
     summary : list of dict
-        `tuning.compare.summarise` of the runs.
+        `tuning.comparison.summarise` of the runs.
     best : mapping of (scenario, objective) to mapping of str to (Gains, Response)
         Per scenario and objective of ``summary``: each tuner's best controller (by name,
         e.g. ``"tuned(de)"``) and its response on that scenario.
@@ -728,7 +728,7 @@ def plot_convergence(
     One figure per scenario × objective, ``convergence-SCENARIO-OBJECTIVE.png``. The gap is
     the best cost so far minus the best cost any run of any tuner found, relative to that
     best cost (absolute, in the cost's unit, when the best cost is 0), on a log axis; the
-    dotted line is the 1 % of `tuning.compare.WITHIN`. A gap of exactly 0 (the best run
+    dotted line is the 1 % of `tuning.comparison.WITHIN`. A gap of exactly 0 (the best run
     itself) cannot sit on a log axis: it is drawn at the bottom edge, a third of the
     smallest positive gap plotted. Penalised candidates (unstable loops) are left out; a run
     counts as not there yet until its first stable candidate (`_quartiles`). A rule (one
@@ -739,7 +739,7 @@ def plot_convergence(
     directory : Path
         Where to write the figures (created if missing).
     records : list of dict
-        Records of `tuning.compare.run` (``trace_cost``, ``trace_time``, ``cost``, ...).
+        Records of `tuning.comparison.run` (``trace_cost``, ``trace_time``, ``cost``, ...).
     units : Units, optional
         Units of y and u: the cost's unit for a criterion objective (ISE: m²·s).
 
@@ -750,7 +750,7 @@ def plot_convergence(
     """
     plt = pyplot()
 
-    from tuning.compare import WITHIN, running_min
+    from tuning.comparison import WITHIN, running_min
 
     directory.mkdir(parents=True, exist_ok=True)
     written = []

@@ -518,16 +518,27 @@ SS = Table(
 )
 PLANT = Variants("plant", "quarter-car", {"quarter-car": QUARTER_CAR, "tf": TF, "ss": SS})
 
-ACTUATOR = Table(
-    "actuator",
-    "The actuator `Gv = 1/(tau s + 1)` between the controller and the plant (Table 2).",
-    (Key("tau", Number(0, strict=True), 10.0, "s", "time constant τv"),),
-)
-SENSOR = Table(
-    "sensor",
-    "The sensor `Gm = 1/(tau s + 1)` in the feedback path (Table 2).",
-    (Key("tau", Number(0, strict=True), 30.0, "s", "time constant τm"),),
-)
+
+def _lag(path: str, what: str, tau: float, symbol: str) -> Variants:
+    """The variants of an actuator or sensor table: a first-order lag (default) or none."""
+    lag = Table(
+        path,
+        f'The {what} `{symbol} = 1/(tau s + 1)` (Table 2), `kind = "lag"`, the default.',
+        (
+            _kind("lag", "lag", "a first-order lag"),
+            Key("tau", Number(0, strict=True), tau, "s", f"time constant of {symbol}"),
+        ),
+    )
+    none = Table(
+        path,
+        f'No {what} lag, `kind = "none"`: {symbol} = 1.',
+        (_kind("none", "lag", f"no {what} lag"),),
+    )
+    return Variants(path, "lag", {"lag": lag, "none": none})
+
+
+ACTUATOR = _lag("actuator", "actuator between the controller and the plant", 10.0, "Gv")
+SENSOR = _lag("sensor", "sensor in the feedback path", 30.0, "Gm")
 SIMULATION = Table(
     "simulation",
     "Defaults for every scenario.",
@@ -818,8 +829,10 @@ def markdown() -> str:
         ('`[plant]`, `kind = "quarter-car"`', QUARTER_CAR),
         ('`[plant]`, `kind = "tf"`', TF),
         ('`[plant]`, `kind = "ss"`', SS),
-        ("`[actuator]`", ACTUATOR),
-        ("`[sensor]`", SENSOR),
+        ('`[actuator]`, `kind = "lag"`', ACTUATOR.tables["lag"]),
+        ('`[actuator]`, `kind = "none"`', ACTUATOR.tables["none"]),
+        ('`[sensor]`, `kind = "lag"`', SENSOR.tables["lag"]),
+        ('`[sensor]`, `kind = "none"`', SENSOR.tables["none"]),
         ("`[simulation]`", SIMULATION),
         ('`[controllers.NAME]`, `kind = "pid"`', PID_TABLE),
         ('`[controllers.NAME]`, `kind = "imc"`', IMC_TABLE),

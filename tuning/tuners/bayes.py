@@ -42,10 +42,11 @@ class Bayes:
         Initial step of the refinement, relative to each parameter's (log-)range.
     storage : str or None
         Optuna storage URL, e.g. ``"sqlite:///out/study.db"``: the study can then be inspected
-        with Optuna's own tools, resumed, and shared by several processes. None keeps it in
-        memory (``tuning tune --out DIR`` then uses ``sqlite:///DIR/study.db``). A resumed
-        run settles the trials its interrupted run left running; do not resume a run whose
-        study another process is still working on.
+        with Optuna's own tools and shared by several processes, and a resumed run continues
+        it (settling the trials its interrupted run left running; do not resume a run whose
+        study another process is still working on). None (the default) keeps it in memory;
+        ``tuning tune --out DIR`` then resumes by replaying the run from its seed, which
+        gives exactly the uninterrupted result.
     study_name : str
         Name of the study in the storage.
     """

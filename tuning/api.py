@@ -1,0 +1,375 @@
+"""The one-call Python API: `tune`, `simulate` and `compare`, re-exported by ``import tuning``.
+
+Each takes what a user has at hand — a TOML config (path or `Config`), or a plant (a
+python-control ``TransferFunction``/``StateSpace``, a `QuarterCar`, a `LinearPlant`, or a
+`Loop`) — and runs the same code as the command line.
+
+A plant given without a config is closed in a loop with no actuator or sensor lag and tuned
+as a PID with its derivative on the measurement, filtered with N = 10 (Åström & Hägglund's
+usual choice), on a unit set-point step (`step_scenario` gives the horizon and the step).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from tuning.config import Config, ControllerSpec, build, load
+from tuning.controllers import PID, Gains
+from tuning.errors import ConfigError
+from tuning.loop import Loop
+from tuning.plant import LinearPlant, QuarterCar
+from tuning.result import Result
+from tuning.simulate import Response
+
+System = Any  # a path, a Config, a Loop, a LinearPlant, a QuarterCar or a python-control system
+
+#: the structure of a PID tuned for a plant given without a config
+DEFAULT_STRUCTURE = PID("measurement", 10.0)
+
+
+def _round_up(x: float, digits: int = 2) -> float:
+    """``x`` rounded up to ``digits`` significant digits."""
+    e = math.floor(math.log10(x)) - digits + 1
+    return math.ceil(x / 10**e - 1e-9) * 10**e
+
+
+def step_scenario(loop: Loop) -> dict[str, Any]:
+    """A unit set-point step for ``loop``, as a config table ``{setpoint, horizon, dt}``.
+
+    The time scale is τ = Pu/(2π), from the ultimate period Pu of the loop's path (the period
+    of the oscillation a loop tuned near its limit shows), or, for a path whose phase never
+    reaches −180°, the slowest time constant 1/|Re p| of its non-integrating poles. The step
+    is dt = τ/20 rounded down to a power of ten, the horizon 60 τ rounded up to two
+    significant digits: about ten ultimate periods, enough for a PI to settle.
+    For ``1/(s+1)^3``: Pu = 3.628 s, τ = 0.577 s, dt = 0.01 s, horizon 35 s.
+    """
+    from tuning.tuners import ultimate_point
+
+    try:
+        _, pu = ultimate_point(loop)
+        tau = pu / (2 * np.pi)
+    except ConfigError:
+        poles = np.roots(loop.path().den)
+        rates = np.abs(poles.real[np.abs(poles) > 1e-9 * max(1.0, np.max(np.abs(poles)))])
+        if rates.size == 0 or not np.all(np.isfinite(rates)) or rates.min() == 0:
+            raise ConfigError(
+                "cannot derive a horizon for this plant (no ultimate point and no "
+                "non-integrating pole): give a scenario, e.g. "
+                "tuning.tune(plant, scenario={'setpoint': 1.0, 'horizon': 20.0, 'dt': 0.01})"
+            ) from None
+        tau = 1.0 / float(rates.min())
+    dt = 10.0 ** math.floor(math.log10(tau / 20.0))
+    horizon = _round_up(60.0 * tau)
+    return {"setpoint": 1.0, "horizon": horizon, "dt": dt}
+
+
+def _plant_table(plant: LinearPlant | QuarterCar) -> dict[str, Any]:
+    """A config ``[plant]`` table for a plant object."""
+    if isinstance(plant, QuarterCar):
+        return {
+            "kind": "quarter-car",
+            **{k: getattr(plant, k) for k in ("ms", "mus", "cs", "ks", "kus")},
+        }
+    return {
+        "kind": "ss",
+        "A": plant.A.tolist(),
+        "B": plant.B.tolist(),
+        "C": plant.C.tolist(),
+        "D": float(plant.D),
+        "E": plant.E.tolist(),
+    }
+
+
+def _lag_table(tau: float | None) -> dict[str, Any]:
+    return {"kind": "none"} if tau is None else {"kind": "lag", "tau": float(tau)}
+
+
+def config_for(
+    system: System,
+    scenario: str | Mapping[str, Any] | None = None,
+    overrides: list[str] | None = None,
+) -> tuple[Config, str | None]:
+    """The `Config` for what the user gave, and the scenario to use (None: the default).
+
+    Parameters
+    ----------
+    system : path, Config, Loop, LinearPlant, QuarterCar or python-control system
+        A path is read as a TOML config (with ``overrides``, as ``--set``); a plant is put
+        into a config of its own, with `step_scenario` as scenario ``"step"`` and
+        `DEFAULT_STRUCTURE` for the tuned PID.
+    scenario : str or dict, optional
+        A scenario name of the config, or a scenario table (``{"setpoint": 1.0, "horizon":
+        20.0, "dt": 0.01}``, keys as in a config's ``[scenarios.NAME]``), added as ``"custom"``.
+    """
+    if isinstance(system, str | Path):
+        cfg = load(system, overrides)
+    elif isinstance(system, Config):
+        cfg = system
+        if overrides:
+            from tuning.config import apply_overrides
+
+            cfg = build(apply_overrides(cfg.data, overrides), cfg.source)
+    else:
+        if isinstance(system, Loop):
+            loop, plant = system, system.plant
+        elif isinstance(system, QuarterCar):
+            loop, plant = Loop(system.linear_plant(), None, None), system
+        else:
+            loop = Loop(system, None, None)
+            plant = loop.plant
+        data: dict[str, Any] = {
+            "plant": _plant_table(plant),
+            "actuator": _lag_table(loop.tau_v),
+            "sensor": _lag_table(loop.tau_m),
+            "tuning": {
+                "derivative": DEFAULT_STRUCTURE.derivative,
+                "filter_n": DEFAULT_STRUCTURE.filter_n,
+            },
+        }
+        if not isinstance(scenario, Mapping):
+            data["scenarios"] = {"step": step_scenario(loop)}
+        data = _with_overrides(data, overrides)
+        cfg = build(data, getattr(plant, "name", "plant"))
+    if isinstance(scenario, Mapping):
+        data = dict(cfg.data)
+        data["scenarios"] = dict(cfg.data.get("scenarios", {}), custom=dict(scenario))
+        cfg = build(data, cfg.source)
+        return cfg, "custom"
+    return cfg, scenario
+
+
+def _with_overrides(data: dict[str, Any], overrides: list[str] | None) -> dict[str, Any]:
+    if not overrides:
+        return data
+    from tuning.config import apply_overrides
+
+    return apply_overrides(data, overrides)
+
+
+def tune(
+    system: System,
+    *,
+    tuner: str | None = None,
+    objective: str | dict[str, Any] | None = None,
+    scenario: str | Mapping[str, Any] | None = None,
+    budget: int | None = None,
+    seed: int | None = None,
+    n_jobs: int | None = None,
+    options: dict[str, Any] | None = None,
+    out: str | Path | None = None,
+    progress: bool = False,
+    overrides: list[str] | None = None,
+) -> Result:
+    """Tune a PID for a loop and return the `Result`.
+
+    Parameters
+    ----------
+    system : path, Config, Loop, LinearPlant, QuarterCar or python-control system
+        What to tune (see `config_for`); e.g. ``"configs/paper.toml"`` or
+        ``control.tf([1], [1, 3, 3, 1])``.
+    tuner : str, optional
+        A registered tuner (``tuning list``) or ``"module:Class"``; default: the config's
+        ``[tuning] tuner`` (``"ga"``).
+    objective : str or dict, optional
+        ``"ise"``, ``"iae"``, ``"itse"``, ``"itae"``, a composable objective table, or
+        ``"module:function"``; default: the config's (``"ise"``).
+    scenario : str or dict, optional
+        A closed-loop scenario of the config, or a scenario table; default: the config's
+        ``[tuning] scenario``, else its first closed-loop scenario (for a plant: a unit step).
+    budget : int, optional
+        Evaluations allowed (default: the config's, 2,000).
+    seed : int, optional
+        Seed of the tuner's randomness (default: the config's, 0).
+    n_jobs : int, optional
+        Worker processes (default: all cores).
+    options : dict, optional
+        The tuner's options, over the config's ``[tuners.NAME]``.
+    out : path, optional
+        A run directory: every batch is checkpointed there and ``result.json`` written;
+        `resume` continues it.
+    progress : bool
+        Draw a progress bar on stderr (on a terminal only).
+    overrides : list of str, optional
+        ``KEY=VALUE`` config overrides, as ``--set`` on the command line.
+
+    Returns
+    -------
+    Result
+        Gains, cost, counts, history; ``result.controller()`` and ``result.closed_loop()``
+        give python-control objects.
+
+    Raises
+    ------
+    ConfigError
+        For bad input (one line saying what would be right).
+    tuning.session.RunInterrupted
+        On Ctrl-C, with the best result so far (written to ``out`` if given).
+    """
+    from tuning import session
+
+    cfg, scenario_name = config_for(system, scenario, overrides)
+    meta = session.plan(
+        cfg,
+        tuner=tuner,
+        options=options,
+        objective=objective,
+        scenario=scenario_name,
+        budget=budget,
+        seed=seed,
+    )
+    return session.start(
+        cfg, meta, out=None if out is None else Path(out), n_jobs=n_jobs, progress=progress
+    )
+
+
+def resume(directory: str | Path, *, n_jobs: int | None = None, progress: bool = False) -> Result:
+    """Continue the run checkpointed in ``directory`` (by `tune` with ``out``, or the CLI).
+
+    A finished run is returned as recorded and its files are left untouched.
+    """
+    from tuning import session
+
+    return session.resume(Path(directory), n_jobs=n_jobs, progress=progress)
+
+
+ControllerLike = Gains | Result | ControllerSpec | str
+
+
+def _spec(name: str, c: ControllerLike, cfg: Config) -> ControllerSpec:
+    if isinstance(c, ControllerSpec):
+        return c
+    if isinstance(c, str):
+        return cfg.controller(c)
+    if isinstance(c, Result):
+        return ControllerSpec(name, c.pid, c.gains, f"tuned by {c.tuner}")
+    if isinstance(c, Gains):
+        return ControllerSpec(name, cfg.tuning.structure, c)
+    raise ConfigError(
+        f"controller {name!r} is a {type(c).__name__}; give a tuning.Gains, a tuning.Result, "
+        "or the name of a controller of the config"
+    )
+
+
+def controller_specs(
+    cfg: Config, controllers: ControllerLike | Iterable[Any] | Mapping[str, Any] | None
+) -> list[ControllerSpec]:
+    """The controllers to simulate: the config's (None), one, a list, or a name → one map."""
+    if controllers is None:
+        return list(cfg.controllers.values())
+    if isinstance(controllers, Mapping):
+        return [_spec(str(n), c, cfg) for n, c in controllers.items()]
+    if isinstance(controllers, Gains | Result | ControllerSpec | str):
+        controllers = [controllers]
+    out = []
+    for i, c in enumerate(controllers):
+        default = (
+            c
+            if isinstance(c, str)
+            else (f"tuned({c.tuner})" if isinstance(c, Result) else f"controller {i + 1}")
+        )
+        out.append(_spec(default, c, cfg))
+    return out
+
+
+def simulate(
+    system: System,
+    controllers: ControllerLike | Iterable[Any] | Mapping[str, Any] | None = None,
+    *,
+    scenario: str | Mapping[str, Any] | None = None,
+    trajectories: bool = True,
+    overrides: list[str] | None = None,
+) -> dict[str, Response]:
+    """Simulate controllers on a scenario of a loop.
+
+    Parameters
+    ----------
+    system : path, Config, Loop, LinearPlant, QuarterCar or python-control system
+        As for `tune`.
+    controllers : optional
+        None for every controller of the config; a `Gains` (in the config's ``[tuning]``
+        structure), a `Result`, a controller name of the config, a list of those, or a dict
+        from the names to give them to those.
+    scenario : str or dict, optional
+        A scenario of the config or a scenario table; default: the config's default scenario
+        (an open-loop one included).
+    trajectories : bool
+        Keep ``y`` and ``u`` in each `Response` (needed for plots).
+
+    Returns
+    -------
+    dict of str to Response
+        One response per controller, by name; for an open-loop scenario, ``{"open loop": ...}``.
+    """
+    from tuning.simulate import simulate as run
+
+    cfg, name = config_for(system, scenario, overrides)
+    sc = cfg.scenario(name or cfg.default_scenario())
+    if sc.open_loop:
+        return {"open loop": run(cfg.loop, sc, trajectories=trajectories)}
+    specs = controller_specs(cfg, controllers)
+    if not specs:
+        raise ConfigError(
+            f"{cfg.source} defines no controller: pass controllers=tuning.Gains(kc, ti, td) "
+            "or a tuning.Result"
+        )
+    return {s.name: s.simulate(cfg.loop, sc, trajectories) for s in specs}
+
+
+def compare(
+    system: System,
+    *,
+    tuners: Iterable[str] | None = None,
+    seeds: int = 5,
+    budget: int | None = None,
+    scenarios: Iterable[str] | None = None,
+    objectives: Iterable[str] | None = None,
+    n_jobs: int | None = None,
+    out: str | Path | None = None,
+    resume: bool = False,
+    overrides: list[str] | None = None,
+) -> dict[str, Any]:
+    """Compare tuners over seeds, scenarios and objectives at one budget.
+
+    Parameters
+    ----------
+    system : path, Config, Loop, LinearPlant, QuarterCar or python-control system
+    tuners : list of str, optional
+        Default: the built-in tuners.
+    seeds : int
+        Seeds per tuner (a deterministic rule runs once).
+    budget : int, optional
+        Evaluations per run (default: the config's).
+    scenarios, objectives : list of str, optional
+        Default: the config's default closed-loop scenario and objective.
+    n_jobs : int, optional
+        Runs at once, one core each (default: all cores).
+    out : path, optional
+        Every finished run goes to ``out/cells.jsonl``, the comparison to ``out/compare.json``.
+    resume : bool
+        With ``out``: skip the runs ``out/cells.jsonl`` already holds.
+
+    Returns
+    -------
+    dict
+        ``{"budget", "seeds", "config_digest", "summary": [...], "cells": [...]}``; see the
+        README for the summary's keys.
+    """
+    from tuning import session
+
+    cfg, _ = config_for(system, None, overrides)
+    return session.compare(
+        cfg,
+        tuners=list(tuners) if tuners is not None else None,
+        seeds=seeds,
+        budget=budget,
+        scenarios=list(scenarios) if scenarios is not None else None,
+        objectives=list(objectives) if objectives is not None else None,
+        n_jobs=n_jobs,
+        out=None if out is None else Path(out),
+        resume=resume,
+    )

@@ -1,0 +1,382 @@
+"""A tuning run from start to finish: new or resumed, checkpointed, stopped by a signal.
+
+This is the one place that runs a tuner for the Python API (`tuning.tune`), the command line
+(``tuning tune``) and the benchmarks. A run with a directory writes ``DIR/run.json`` (what the
+run is), appends every evaluated batch to ``DIR/history.jsonl`` and ends with
+``DIR/result.json``. `resume` continues a run from its directory by deterministic replay: the
+tuner starts again from its seed and its first batches are answered from the history, so a
+resumed run ends exactly where an uninterrupted one would. A run that is already finished is
+reported as it is, its files untouched.
+
+Ctrl-C (and SIGTERM, where `run` is asked to handle it) stops the run with the best result so
+far: it is written to the run's directory, and `RunInterrupted` carries it to the caller.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+from tuning.checkpoint import Checkpoint, replay_batches, write_atomic
+from tuning.config import Config, build
+from tuning.errors import ConfigError
+from tuning.problem import Problem, WorkerError
+from tuning.result import Result
+from tuning.run import problem_from_config, result_from, run_tuner
+from tuning.tuners import make_tuner
+
+
+class SignalError(BaseException):
+    """Raised in the main thread by SIGTERM, so that a run can save what it has.
+
+    A `BaseException`, like `KeyboardInterrupt`: no ``except Exception`` on the way (an
+    objective's error handling, a library's) can swallow it.
+    """
+
+    def __init__(self, code: int) -> None:
+        super().__init__(f"terminated by signal, exit code {code}")
+        self.code = code
+
+
+class RunInterrupted(KeyboardInterrupt):
+    """A run stopped by Ctrl-C or SIGTERM, with the best result found so far.
+
+    Attributes
+    ----------
+    result : Result or None
+        The best so far (``interrupted = True``); None if nothing was evaluated.
+    path : Path or None
+        Where it was written (``result.json``), if anywhere.
+    code : int
+        The exit code of a process stopped this way: 130 (SIGINT) or 143 (SIGTERM).
+    n_evals, budget : int
+    """
+
+    def __init__(
+        self, result: Result | None, path: Path | None, code: int, n_evals: int, budget: int
+    ) -> None:
+        super().__init__(f"interrupted after {n_evals} of {budget} evaluations")
+        self.result = result
+        self.path = path
+        self.code = code
+        self.n_evals = n_evals
+        self.budget = budget
+
+
+def _on_sigterm(signum: int, frame: Any) -> None:
+    raise SignalError(128 + signum)
+
+
+def plan(
+    cfg: Config,
+    *,
+    tuner: str | None = None,
+    options: dict[str, Any] | None = None,
+    objective: str | dict[str, Any] | None = None,
+    scenario: str | None = None,
+    budget: int | None = None,
+    seed: int | None = None,
+) -> dict[str, Any]:
+    """What a new run is: the config's ``[tuning]`` defaults with these overrides.
+
+    Returns the run's description as it is written to ``run.json`` (JSON-safe).
+    """
+    spec = cfg.tuning
+    name = tuner or spec.tuner
+    return {
+        "config": cfg.data,
+        "source": cfg.source,
+        "tuner": name,
+        "options": dict(spec.options.get(name, {}), **(options or {})),
+        "objective": objective if objective is not None else spec.objective,
+        "scenario": scenario or cfg.default_scenario(closed_loop=True),
+        "budget": budget if budget is not None else spec.budget,
+        "seed": spec.seed if seed is None else seed,
+    }
+
+
+def start(
+    cfg: Config,
+    meta: dict[str, Any],
+    *,
+    out: Path | None = None,
+    n_jobs: int | None = None,
+    progress: bool = False,
+    handle_sigterm: bool = False,
+    interrupted_to: Path | None = None,
+) -> Result:
+    """Run the tuning described by ``meta`` (from `plan`) on ``cfg``.
+
+    Parameters
+    ----------
+    cfg : Config
+    meta : dict
+        The run, from `plan`.
+    out : Path, optional
+        Checkpoint every batch into this directory and write ``result.json`` there (a
+        previous run's checkpoint in it is replaced).
+    n_jobs : int, optional
+        Worker processes (default: the config's ``tuning.jobs``, else all cores).
+    progress : bool
+        Draw a progress bar on stderr (only when stderr is a terminal).
+    handle_sigterm : bool
+        Turn SIGTERM into `RunInterrupted` (exit code 143) while the run lasts; only from the
+        main thread.
+    interrupted_to : Path, optional
+        Where an interrupted run without ``out`` writes its best result so far.
+
+    Raises
+    ------
+    RunInterrupted
+        On Ctrl-C or (with ``handle_sigterm``) SIGTERM, with the best result so far.
+    WorkerError
+        When a worker process died twice on one batch (the checkpoint stays intact).
+    """
+    ckpt = Checkpoint.start(out, meta) if out is not None else None
+    return _run(cfg, meta, ckpt, [], n_jobs, progress, handle_sigterm, out or interrupted_to)
+
+
+def finished(directory: Path) -> Result | None:
+    """The result of the finished run in ``directory``, or None if it did not finish."""
+    path = Path(directory) / "result.json"
+    if not path.exists():
+        return None
+    result = Result.load(path)
+    return None if result.interrupted else result
+
+
+def load_run(directory: Path) -> tuple[Config, Checkpoint, list[dict[str, Any]]]:
+    """The config, checkpoint and recorded batches of the run in ``directory``."""
+    ckpt, batches = Checkpoint.open(Path(directory))
+    cfg = build(ckpt.meta["config"], ckpt.meta.get("source", str(directory)))
+    return cfg, ckpt, batches
+
+
+def resume(
+    directory: Path,
+    *,
+    n_jobs: int | None = None,
+    progress: bool = False,
+    handle_sigterm: bool = False,
+) -> Result:
+    """Continue the run checkpointed in ``directory`` (see `start` for the other parameters).
+
+    A finished run is not run again: its result is returned as recorded, nothing written.
+    """
+    directory = Path(directory)
+    cfg, ckpt, batches = load_run(directory)
+    done = finished(directory)
+    if done is not None:
+        meta = ckpt.meta
+        if (done.tuner, done.seed, done.config_digest) != (meta["tuner"], meta["seed"], cfg.digest):
+            raise ConfigError(
+                f"--resume {str(directory)!r}: the finished result.json does not match run.json "
+                "(one of them was changed); start a new run"
+            )
+        return replace(done, loop=cfg.loop)
+    return _run(cfg, ckpt.meta, ckpt, batches, n_jobs, progress, handle_sigterm, directory)
+
+
+def _run(
+    cfg: Config,
+    meta: dict[str, Any],
+    ckpt: Checkpoint | None,
+    batches: list[dict[str, Any]],
+    n_jobs: int | None,
+    progress: bool,
+    handle_sigterm: bool,
+    save_to: Path | None,
+) -> Result:
+    from tuning.progress import ProgressBar
+
+    name = meta["tuner"]
+    tuner = make_tuner(name, meta["options"])
+    problem = problem_from_config(
+        cfg,
+        scenario=meta["scenario"],
+        objective=meta["objective"],
+        budget=meta["budget"],
+        jobs=n_jobs,
+    )
+    if getattr(tuner, "resumes_from_storage", False):
+        problem.preload(replay_batches(batches))
+    else:
+        problem.replay.extend(replay_batches(batches))
+    if ckpt is not None:
+        problem.listeners.append(ckpt.append)
+    bar = ProgressBar(problem.budget) if progress else None
+    if bar is not None:
+        problem.listeners.append(bar)
+    seed = meta["seed"]
+    previous = signal.signal(signal.SIGTERM, _on_sigterm) if handle_sigterm else None
+    t0 = time.perf_counter()
+    try:
+        result = run_tuner(tuner, problem, seed, config_digest=cfg.digest, name=name)
+    except (KeyboardInterrupt, SignalError) as exc:
+        code = exc.code if isinstance(exc, SignalError) else 130
+        wall = time.perf_counter() - t0
+        raise _interrupted(problem, name, seed, cfg, wall, save_to, code) from None
+    except WorkerError as exc:
+        where = f"; its checkpoint is intact: tuning tune --resume {ckpt.directory}" if ckpt else ""
+        raise WorkerError(f"{exc}{where}") from exc
+    finally:
+        if bar is not None:
+            bar.close()
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+    result = replace(result, loop=cfg.loop)
+    if ckpt is not None:
+        result.write(ckpt.directory)
+    return result
+
+
+def _interrupted(
+    problem: Problem, name: str, seed: int, cfg: Config, wall: float, to: Path | None, code: int
+) -> RunInterrupted:
+    """The best result so far, written to ``to`` (if given), as a `RunInterrupted`."""
+    if problem.best_K is None:
+        return RunInterrupted(None, None, code, problem.n_evals, problem.budget)
+    gains, cost = problem.best()
+    result = result_from(problem, name, gains, cost, wall, seed, cfg.digest, interrupted=True)
+    result = replace(result, loop=cfg.loop)
+    path = result.write(to) if to is not None else None
+    return RunInterrupted(result, path, code, problem.n_evals, problem.budget)
+
+
+class CompareInterrupted(KeyboardInterrupt):
+    """A comparison stopped by Ctrl-C or SIGTERM, with the runs that finished.
+
+    Attributes
+    ----------
+    doc : dict
+        The partial comparison (``"interrupted": True``), as written to ``compare.json``.
+    path : Path or None
+        Where it was written (nowhere without ``out`` or ``interrupted_to``).
+    code : int
+        130 (SIGINT) or 143 (SIGTERM).
+    done, total : int
+        Runs finished, and runs planned.
+    """
+
+    def __init__(self, doc: dict[str, Any], path: Path | None, code: int, done: int, total: int):
+        super().__init__(f"interrupted after {done} of {total} runs")
+        self.doc = doc
+        self.path = path
+        self.code = code
+        self.done = done
+        self.total = total
+
+
+#: the tuners a comparison runs unless told otherwise
+DEFAULT_TUNERS = ("ziegler-nichols", "tyreus-luyben", "random", "ga", "de", "bayes")
+
+
+def compare(
+    cfg: Config,
+    *,
+    tuners: list[str] | None = None,
+    seeds: int = 5,
+    budget: int | None = None,
+    scenarios: list[str] | None = None,
+    objectives: list[str] | None = None,
+    n_jobs: int | None = None,
+    out: Path | None = None,
+    resume: bool = False,
+    handle_sigterm: bool = False,
+    interrupted_to: Path | None = None,
+    on_progress: Any = None,
+) -> dict[str, Any]:
+    """Run every tuner × seed × scenario × objective and summarise (see `tuning.compare`).
+
+    With ``out``, every finished run is appended to ``out/cells.jsonl`` (fsynced) and the
+    comparison written to ``out/compare.json``; ``resume`` skips the runs the log holds.
+    ``on_progress(done, total)`` is called as runs finish. On Ctrl-C (or SIGTERM with
+    ``handle_sigterm``) the partial comparison is written to ``out`` (or ``interrupted_to``)
+    and `CompareInterrupted` raised.
+    """
+    from tuning.comparison import key as cell_key
+    from tuning.comparison import plan as plan_cells
+    from tuning.comparison import run as run_cells
+    from tuning.comparison import summarise
+    from tuning.run import default_jobs
+
+    spec = cfg.tuning
+    tuners = list(tuners or DEFAULT_TUNERS)
+    scenarios = list(scenarios or [cfg.default_scenario(closed_loop=True)])
+    objectives = list(objectives or [spec.objective])
+    if any(not isinstance(o, str) for o in objectives):
+        raise ConfigError("compare takes objectives by name; give --objective NAME ...")
+    budget = budget if budget is not None else spec.budget
+    if isinstance(budget, bool) or not isinstance(budget, int) or budget < 1:
+        raise ConfigError(f"budget must be an integer >= 1 (got {budget!r})")
+    jobs = n_jobs or spec.jobs or default_jobs()
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
+        raise ConfigError(f"jobs must be an integer >= 1 (got {jobs!r})")
+    cells = plan_cells(tuners, seeds, scenarios, objectives)
+    log = out / "cells.jsonl" if out else None
+    done_records: dict[tuple, dict] = {}
+    if resume:
+        if log is None or not log.exists():
+            raise ConfigError(
+                "--resume needs the --out DIR of an earlier compare (DIR/cells.jsonl)"
+            )
+        for line in log.read_text(encoding="utf-8").splitlines():
+            try:
+                rec = json.loads(line)
+            except ValueError:
+                continue  # torn by a crash: that cell runs again
+            if rec.get("budget") == budget and rec.get("config_digest") == cfg.digest:
+                done_records[cell_key(rec)] = rec
+    elif log is not None:
+        write_atomic(log, "")
+    todo = [c for c in cells if cell_key(c) not in done_records]
+    finished_now: list[dict] = []
+
+    def on_done(done: int, total: int, rec: dict) -> None:
+        finished_now.append(rec)
+        if log is not None:
+            with open(log, "a", encoding="utf-8") as f:
+                f.write(json.dumps(dict(rec, budget=budget, config_digest=cfg.digest)) + "\n")
+                f.flush()
+                os.fsync(f.fileno())
+        if on_progress is not None:
+            on_progress(done + len(done_records), len(cells))
+
+    previous = signal.signal(signal.SIGTERM, _on_sigterm) if handle_sigterm else None
+    try:
+        run_cells(cfg.data, todo, budget, jobs, on_done)
+    except (KeyboardInterrupt, SignalError) as exc:
+        code = exc.code if isinstance(exc, SignalError) else 130
+        target = out or interrupted_to
+        partial = list(done_records.values()) + finished_now
+        doc = {
+            "budget": budget,
+            "seeds": seeds,
+            "interrupted": True,
+            "summary": summarise(partial) if partial else [],
+            "cells": partial,
+        }
+        path = None if target is None else target / "compare.json"
+        if path is not None:
+            write_atomic(path, json.dumps(doc, indent=1))
+        raise CompareInterrupted(doc, path, code, len(partial), len(cells)) from None
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+    by_key = {**done_records, **{cell_key(r): r for r in finished_now}}
+    records = [by_key[cell_key(c)] for c in cells]
+    doc = {
+        "budget": budget,
+        "seeds": seeds,
+        "config_digest": cfg.digest,
+        "summary": summarise(records),
+        "cells": records,
+    }
+    if out is not None:
+        write_atomic(out / "compare.json", json.dumps(doc, indent=1))
+    return doc
