@@ -1,9 +1,20 @@
+import os
 from pathlib import Path
 
-import numpy as np
-import pytest
+# One BLAS thread in-process and in joblib's workers (loky passes these variables on to its
+# workers when they are set, else gives each cpu_count // n_jobs threads): the tests that
+# compare an in-process run with a 2-worker run bit for bit (check_tuner,
+# test_batch_equals_one_by_one_and_parallel) then compare the same computation on any machine.
+# Some BLAS kernels round small products differently with other thread counts (OpenBLAS's
+# Prescott and Nehalem kernels: expm differs by up to 3.5e-7 relative in small entries, costs
+# by 2e-15, and the GA then takes another path). Set before numpy loads its BLAS.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ[_var] = "1"
 
-from tuning.config import load
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+from tuning.config import load  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "configs" / "paper.toml"
