@@ -134,6 +134,10 @@ def test_imc_controller_inverts_the_model():
     gc = imc.transfer_function(CAR.gp(), 10.0, 30.0)
     for s in (0.05j, 0.7 + 0.2j, 3j):
         path = LOOP.path()(s)
+        # the product of complex rational functions evaluated by Horner on coefficients of up
+        # to ~1e9 (the quartic) with the IMC's roots: each factor is off by at most ~1e2 u
+        # relative times its evaluation's condition (sum|a_i||s|^i / |p(s)| < 1e4 at these s),
+        # ~1e-12 in all; 1e-9 holds on any IEEE-754 CPU
         assert gc(s) * path * ((5 * s + 1) ** 4 - 1) == pytest.approx(1.0, rel=1e-9)
 
 
@@ -142,12 +146,18 @@ def test_initial_kick_of_the_ideal_derivative():
     kc, ti, td = PAPER_PIDS["PID(OPT)"]
     on_error = simulate(LOOP, SC1, PID(), [[kc, ti, td]], trajectories=True)
     on_meas = simulate(LOOP, SC1, PID("measurement"), [[kc, ti, td]], trajectories=True)
+    # u(0) = Cu x0 + Du w0 with x0 = 0: one feedthrough product of a few roundings (Du = Kc td /
+    # tau_v, formed in a handful of operations), so <= ~10 u = 1.1e-15; 1e-12 on any CPU.
+    # On the measurement, Du's set-point column is exactly 0 and x0 = 0: u(0) is exactly 0.
     assert on_error.u[0, 0] == pytest.approx(kc * td * 0.05 / 10.0, rel=1e-12)
     assert on_meas.u[0, 0] == 0.0
 
 
 def test_p_steady_state_error_closed_form():
     # e_ss = r / (1 + Kc Gp(0)) with Gp(0) = 1/Ks
+    # y(inf) from one LU solve of the 6-state loop: componentwise (Skeel) error amplification
+    # |Cy| |A^-1| (|A||x| + |b|) / |Cy x| = 4.9 here (the normwise cond(A) = 3.8e9 only
+    # reflects the scaling), times gamma(3n) ~ 2e-15, times r / e_ss = 7.7: ~1e-13; 1e-9 on any CPU
     r = simulate(LOOP, SC1, PID(), [[98500, np.inf, 0.0]])
     assert r["steady_state_error"][0] == pytest.approx(0.05 / (1 + 98500 / 14671), rel=1e-9)
 
@@ -165,7 +175,15 @@ def test_unstable_candidates_are_flagged_not_nan():
 
 def test_batch_equals_one_by_one_and_parallel():
     # the same candidate gives the same numbers alone, in a mixed-structure batch, and with
-    # 2 worker processes (bit-for-bit: the same kernel on the same data)
+    # 2 worker processes. Bit for bit with 2 workers: the same code on the same data in the
+    # same BLAS thread configuration (tests/conftest.py pins one thread everywhere); scipy's
+    # expm and numpy's eig/solve treat a stack matrix by matrix, and a kernel lane does the
+    # same operations whatever the chunk. Alone (a 1-lane kernel) against in a 16-lane block:
+    # bit-identical wherever measured (numba's host, haswell and generic code), but LLVM's FMA
+    # contraction is allowed, not required, per code shape, so only rounding is guaranteed: a
+    # fused multiply-add differs by <= u per operation, and the K = 3,000 steps of a stable
+    # loop carry that at most K kappa(V) gamma(n + 2) relative (kappa(V): condition of the
+    # loop's eigenvector matrix), x 2 for squares and absolute values
     rng = np.random.default_rng(1)
     K = np.column_stack(
         [10 ** rng.uniform(3, 5, 600), rng.uniform(5, 80, 600), rng.uniform(0, 8, 600)]
@@ -177,16 +195,24 @@ def test_batch_equals_one_by_one_and_parallel():
     par = simulate(LOOP, sc, PID(), K, n_jobs=2, min_chunk=100)
     for k in serial.criteria:
         np.testing.assert_array_equal(serial[k], par[k])
+    u = np.finfo(float).eps / 2
     for i in (0, 7, 10, 599):
         one = simulate(LOOP, sc, PID(), K[i : i + 1])
+        ((_, b),) = batches(LOOP, PID(), K[i : i + 1])
+        n = b.A.shape[1]
+        rel = 2 * 3000 * np.linalg.cond(np.linalg.eig(b.A[0])[1]) * (n + 2) * u / (1 - (n + 2) * u)
+        assert rel < 1e-5
         for k in ("ise", "itae", "overshoot", "settling_time"):
-            assert one[k][0] == pytest.approx(serial[k][i], rel=1e-12, abs=1e-15)
+            assert one[k][0] == pytest.approx(serial[k][i], rel=rel, abs=1e-15)
 
 
 def test_open_loop_static_deflection():
     # 3500 N on the passive suspension settles at F/Ks = 0.2386 m (Section 2.4 A)
     sc = Scenario("A", 60.0, 0.01, force=constant(3500.0))
     r = simulate(LOOP, sc, trajectories=True)
+    # y(inf) of the open loop: one LU solve of the 4-state plant, componentwise amplification
+    # |Cy| |A^-1| (|A||x| + |b|) / |Cy x| = 2.9, times gamma(3n) ~ 1.3e-15: ~4e-15, 1e-12 on
+    # any CPU; y(60 s): the slowest mode has decayed below 1e-4
     assert r["steady_state"][0] == pytest.approx(3500 / 14671, rel=1e-12)
     assert r.y[0, -1] == pytest.approx(3500 / 14671, rel=1e-4)
 

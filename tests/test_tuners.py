@@ -38,6 +38,11 @@ def test_ultimate_point_is_the_phase_crossover(paper):
     # the paper: Kcr = 1.9e7 (its Table 3 implies 1.97e7), Pcr = 2.85 s
     ku, pu = ultimate_point(paper.loop)
     L = paper.loop.path()(2j * np.pi / pu)
+    # 1e-9: margin's crossover is a simple root found by np.roots (backward stable: the root
+    # moves by its condition times u, far below 1e-9 for this well-separated root), ku is
+    # 1/|L| there, and re-evaluating at 2 pi / pu shifts w by <= 2 u, which |L| and the phase
+    # feel times d ln|L| / d ln w <= 6 (the path's relative degree); Horner adds ~1e-14.
+    # (Measured: both exactly 0 here and with OpenBLAS Haswell/Prescott kernels.)
     assert abs(L.imag) < 1e-9 * abs(L) and L.real < 0
     assert ku * abs(L) == pytest.approx(1.0, rel=1e-9)
     assert ku == pytest.approx(1.97e7, rel=0.01)
@@ -69,6 +74,7 @@ def test_tyreus_luyben_rule_is_not_table3(paper):
     g = make_tuner(
         "tyreus-luyben", {"controller": "PID", "kc_divisor": 100, "ti_factor": 10}
     ).gains(ku, pu)
+    # the rule is a few correctly rounded divisions of the same ku: <= 4 u, 1e-12 on any CPU
     assert g.kc == pytest.approx(ku / 2.2 / 100, rel=1e-12)
     assert g.kc / 197000 == pytest.approx(1 / 2.2, rel=0.003)
     assert g.ti == pytest.approx(62.8, rel=0.003)
@@ -174,6 +180,8 @@ def test_bad_bounds(kwargs, message):
 def test_bounds_round_trip():
     b = Bounds((1e2, 1e6), (1.0, 100.0), (0.0, 10.0))
     U = np.random.default_rng(0).random((50, 3))
+    # log/exp and affine maps there and back, U in [0, 1]: a few roundings of numbers of order
+    # ln(1e4) ~ 10 (numpy's SIMD exp/log are within 4 ulp on any CPU): ~1e-14 absolute
     np.testing.assert_allclose(b.to_unit(b.from_unit(U)), U, atol=1e-12)
 
 
@@ -229,7 +237,11 @@ def test_cli_tune_json_and_replay(tmp_path):
     doc = json.loads(out)
     assert doc["tuner"] == "de" and doc["objective"] == "ise" and doc["n_evals"] <= 300
     assert set(doc["gains"]) == {"kc", "ti", "td"}
-    assert doc["metrics"]["ise"] == pytest.approx(doc["cost"], rel=1e-12)
+    # the best gains re-simulated alone (1-lane kernel) against their cost in a batch (16
+    # lanes): bit-identical wherever measured, but only rounding is guaranteed (LLVM may fuse
+    # multiply-adds differently per code shape; see test_batch_equals_one_by_one_and_parallel):
+    # 2 x 30,000 steps x kappa(V) (< 1e5 for tuned PIDs) x gamma(9) = 6e-6, hence 1e-5
+    assert doc["metrics"]["ise"] == pytest.approx(doc["cost"], rel=1e-5)
     saved = json.loads((tmp_path / "result.json").read_text())
     assert saved["seed"] == 1 and len(saved["history"]["cost"]) == doc["n_evals"]
     assert saved["config_digest"] == load(PAPER, ["tuners.de.popsize=5"]).digest
@@ -237,8 +249,8 @@ def test_cli_tune_json_and_replay(tmp_path):
     code, out, err = run_cli("simulate", str(PAPER), "--result", str(tmp_path), "--json")
     assert code == 0, err
     assert json.loads(out)["controllers"]["tuned(de)"]["ise"] == pytest.approx(
-        doc["cost"], rel=1e-12
-    )
+        doc["cost"], rel=1e-5
+    )  # as above
 
 
 def test_cli_rules_report_the_ultimate_point():
