@@ -48,7 +48,11 @@ def test_table4(scenario1_responses, name):
 
 
 def test_known_differences_are_as_documented(scenario1_responses):
-    # the two cells the README reports as the paper's inconsistencies, measured here
+    # the two cells the README reports as the paper's inconsistencies, measured here; the
+    # tolerances are the README's rounding of them (two 0.01 s samples; 0.1 s), not rounding
+    # error: a sample time or an interpolated crossing moves by rounding only (< 1e-11
+    # relative with other BLAS kernels and numba's generic code, measured), unless a sample
+    # sits within rounding of the peak or the band edge
     assert _get(scenario1_responses["PI(TL)"], "peak_time") == pytest.approx(6.96, abs=0.02)
     assert _get(scenario1_responses["PID(ZN)"], "settling_time") == pytest.approx(134.7, abs=0.1)
 
