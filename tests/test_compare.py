@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tuning import compare
+from tuning import comparison as compare
 from tuning.config import load
 from tuning.run import problem_from_config
 from tuning.simulate import batches
