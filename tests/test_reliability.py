@@ -451,3 +451,21 @@ def test_worker_dying_twice_stops_the_run_with_its_checkpoint(tmp_path, monkeypa
     monkeypatch.setattr(problem_module, "simulate", real)
     assert main(["tune", "--resume", str(tmp_path), "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["n_evals"] == 64
+
+
+@pytest.mark.slow
+def test_jobs_change_nothing_on_a_blas_that_rounds_by_thread_count():
+    # OpenBLAS's Nehalem kernels give expm other last bits with 2 threads than with 1, which
+    # sent a GA on another path with --jobs 2 (found on emulated CPUs); the simulator pins one
+    # BLAS thread around every batch. Run without the test suite's own pin (conftest.py).
+    env = {k: v for k, v in ENV.items() if not k.endswith("_NUM_THREADS")}
+    env["OPENBLAS_CORETYPE"] = "Nehalem"  # ignored where OpenBLAS has no such kernel (ARM)
+    code = (
+        "from tuning.testing import check_tuner\n"
+        "from tuning.tuners import make_tuner\n"
+        "check_tuner(make_tuner('ga'))\n"
+    )
+    r = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=600
+    )
+    assert r.returncode == 0, r.stderr[-2000:]

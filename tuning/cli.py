@@ -144,7 +144,7 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _simulate(args: argparse.Namespace) -> int:
-    from tuning import report
+    from tuning import _kernel, report
     from tuning.config import load
 
     cfg = load(args.config, args.set)
@@ -153,6 +153,7 @@ def _simulate(args: argparse.Namespace) -> int:
     traj = args.plot is not None
     specs = [_result_spec(path) for path in args.result]
     specs += [cfg.controller(n) for n in args.controller or cfg.controllers]
+    _kernel.prepare(cfg.loop, [(c.controller, c.gains) for c in specs])
     if scenario.open_loop or not specs:
         from tuning.simulate import simulate
 
@@ -211,7 +212,7 @@ def _result_spec(path: str):
 def _tune(args: argparse.Namespace) -> int:
     import time
 
-    from tuning import report, session
+    from tuning import _kernel, report, session
     from tuning.config import load
     from tuning.problem import WorkerError
 
@@ -221,7 +222,8 @@ def _tune(args: argparse.Namespace) -> int:
             raise ConfigError(
                 "--resume DIR takes the run from DIR/run.json; give no config or tuning flags"
             )
-        cfg = session.load_run(args.resume)[0]
+        cfg, ckpt, _ = session.load_run(args.resume)
+        tuner = ckpt.meta["tuner"]
         finished = session.finished(args.resume) is not None
         if finished:
             print(
@@ -249,12 +251,19 @@ def _tune(args: argparse.Namespace) -> int:
             seed=args.seed,
         )
         out = args.out
+        tuner = meta["tuner"]
         finished = False
         elsewhere = Path(f"tuning-interrupted-{time.strftime('%Y%m%d-%H%M%S')}")
 
         def run():
             return session.start(cfg, meta, out=out, interrupted_to=elsewhere, **flags)
 
+    _kernel.prepare(
+        cfg.loop,
+        [] if args.json else [(c.controller, c.gains) for c in cfg.controllers.values()],
+        tuned=cfg.tuning.structure,
+        batch=1 if tuner in ("ziegler-nichols", "tyreus-luyben") else 16,
+    )
     try:
         result = run()
     except session.RunInterrupted as exc:
@@ -327,7 +336,7 @@ def _tune(args: argparse.Namespace) -> int:
 def _compare(args: argparse.Namespace) -> int:
     import time
 
-    from tuning import report, session
+    from tuning import _kernel, report, session
     from tuning.config import load
 
     cfg = load(args.config, args.set)
@@ -338,6 +347,7 @@ def _compare(args: argparse.Namespace) -> int:
             sys.stderr.write(f"\r{done}/{total} runs")
             sys.stderr.flush()
 
+    _kernel.prepare(cfg.loop, tuned=cfg.tuning.structure)
     try:
         doc = session.compare(
             cfg,

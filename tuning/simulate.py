@@ -15,6 +15,7 @@ import numpy as np
 from joblib import Parallel, delayed
 from numpy.typing import NDArray
 from scipy.linalg import expm
+from threadpoolctl import ThreadpoolController
 
 from tuning import _kernel as kern
 from tuning.controllers import IMC, PID, Block, structure_groups
@@ -246,7 +247,28 @@ def batches(loop: Loop, controller: Controller, K: Array | None) -> list[tuple[A
     return out
 
 
+_THREADPOOLS: ThreadpoolController | None = None
+
+
 def _simulate_serial(
+    loop: Loop, scenario: Scenario, controller: Controller | None, K: Array | None, traj: bool
+) -> tuple[Array, NDArray[np.bool_], Array | None, Array | None]:
+    """Simulate in this process, with one BLAS thread.
+
+    A candidate's numbers must not depend on where it is scored: some BLAS builds round the
+    small matrix products of `expm` differently with another thread count (OpenBLAS's
+    Prescott and Nehalem kernels: 3.5e-7 relative in small entries of Φ, 2e-15 in a cost, a
+    GA then takes another path), and a joblib worker runs with fewer threads than the main
+    process. One thread everywhere makes ``--jobs`` change nothing but the speed.
+    """
+    global _THREADPOOLS
+    if _THREADPOOLS is None:  # found once per process (a scan of the loaded libraries)
+        _THREADPOOLS = ThreadpoolController()
+    with _THREADPOOLS.limit(limits=1, user_api="blas"):
+        return _simulate_here(loop, scenario, controller, K, traj)
+
+
+def _simulate_here(
     loop: Loop, scenario: Scenario, controller: Controller | None, K: Array | None, traj: bool
 ) -> tuple[Array, NDArray[np.bool_], Array | None, Array | None]:
     if scenario.open_loop or controller is None:
