@@ -3,11 +3,8 @@
 Runs, as subprocesses, ``tuning tune configs/paper.toml`` (the README's main job: GA on ISE,
 2,000 evaluations) and ``tuning simulate configs/paper.toml``, each first with a fresh empty
 kernel cache (``TUNING_CACHE_DIR``: cold; numba's own cache lives in it too) and then again
-with that cache (warm). Each command runs in two forms:
-
-- ``cli``: the command exactly as the installed CLI runs it;
-- ``prepared``: the same command after ``tuning._kernel.prepare`` for the variants it needs
-  (what the CLI does once it calls `prepare` itself; then both forms are the same).
+with that cache (warm), exactly as the installed CLI runs them (which compiles the variants a
+command needs ahead, `tuning._kernel.prepare`).
 
 stderr is a pseudo-terminal, as for a user at a shell, so that the compile notice (printed only
 on a terminal) is counted. A fixed pure-Python and NumPy workload is timed in the same run,
@@ -41,20 +38,6 @@ COMMANDS = {
     "tune": ["tune", str(CONFIG)],
     "simulate": ["simulate", str(CONFIG)],
 }
-
-#: run the CLI after preparing the kernels that the command needs
-PREPARED = """
-import sys
-from tuning import _kernel
-from tuning.config import load
-argv = sys.argv[1:]
-cfg = load(argv[1])
-ctl = [(c.controller, c.gains) for c in cfg.controllers.values()]
-tuned = cfg.tuning.structure if argv[0] == "tune" else None
-_kernel.prepare(cfg.loop, ctl, tuned=tuned)
-from tuning.cli import main
-sys.exit(main(argv))
-"""
 
 #: each variant of the main job compiled alone, in order, in one process with a fresh cache
 PER_VARIANT = """
@@ -127,13 +110,9 @@ def compiled(cache: str) -> int:
     return len(list(Path(cache, "kernels", "__pycache__").glob("*.nbc")))
 
 
-def one_round(name: str, form: str) -> dict[str, object]:
-    """Cold then warm run of one command in one form."""
-    args = COMMANDS[name]
-    if form == "cli":
-        argv = [sys.executable, "-m", "tuning.cli", *args]
-    else:
-        argv = [sys.executable, "-c", PREPARED, *args]
+def one_round(name: str) -> dict[str, object]:
+    """Cold then warm run of one command."""
+    argv = [sys.executable, "-m", "tuning.cli", *COMMANDS[name]]
     with tempfile.TemporaryDirectory(prefix="tuning-cold-") as cache:
         cold = run(argv, cache)
         n = compiled(cache)
@@ -178,26 +157,21 @@ def main() -> None:
         "baseline": [baseline()],
         "per_variant": per_variant(),
     }
-    rounds: dict[str, dict[str, list[dict[str, object]]]] = {
-        c: {"cli": [], "prepared": []} for c in COMMANDS
-    }
-    for _ in range(args.repeats):  # interleaved, so that a slow phase hits every form alike
+    rounds: dict[str, list[dict[str, object]]] = {c: [] for c in COMMANDS}
+    for _ in range(args.repeats):  # interleaved, so that a slow phase hits both alike
         for name in COMMANDS:
-            for form in ("cli", "prepared"):
-                rounds[name][form].append(one_round(name, form))
+            rounds[name].append(one_round(name))
         doc["baseline"].append(baseline())
     summary: dict[str, object] = {}
-    for name, forms in rounds.items():
-        summary[name] = {}
-        for form, rs in forms.items():
-            summary[name][form] = {
-                "cold_s": statistics.median(r["cold_s"] for r in rs),
-                "warm_s": statistics.median(r["warm_s"] for r in rs),
-                "variants_compiled": rs[0]["variants_compiled"],
-                "notice": rs[0]["notices_cold"],
-                "notices_warm": sum(len(r["notices_warm"]) for r in rs),
-                "rounds": [{"cold_s": r["cold_s"], "warm_s": r["warm_s"]} for r in rs],
-            }
+    for name, rs in rounds.items():
+        summary[name] = {
+            "cold_s": statistics.median(r["cold_s"] for r in rs),
+            "warm_s": statistics.median(r["warm_s"] for r in rs),
+            "variants_compiled": rs[0]["variants_compiled"],
+            "notice": rs[0]["notices_cold"],
+            "notices_warm": sum(len(r["notices_warm"]) for r in rs),
+            "rounds": [{"cold_s": r["cold_s"], "warm_s": r["warm_s"]} for r in rs],
+        }
     doc["commands"] = {
         "tune": "tuning tune configs/paper.toml",
         "simulate": "tuning simulate configs/paper.toml",

@@ -37,7 +37,9 @@ def test_json_document(capsys):
         "max_force",
     ):
         assert isinstance(p[key], float), key
-    # closed form: e_ss = r / (1 + Kc/Ks)
+    # closed form: e_ss = r / (1 + Kc/Ks); y(inf) from an LU solve of the 7-state loop, whose
+    # componentwise amplification of rounding is ~5 (the normwise 4e9 only reflects scaling):
+    # ~5 · 21 · eps ≈ 2e-14 relative, 1e-9 is far from any CPU's rounding
     assert p["steady_state_error"] == pytest.approx(0.05 / (1 + 98500 / 14671), rel=1e-9)
 
 
@@ -65,6 +67,7 @@ def test_quoted_controller_override(capsys):
 def test_open_loop_scenario(capsys):
     assert main(["simulate", str(PAPER), "--scenario", "A", "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
+    # an LU solve of the 4-state plant, componentwise amplification ~3: ~3 · 12 · eps ≈ 8e-15
     assert doc["open_loop"]["steady_state"] == pytest.approx(3500 / 14671, rel=1e-12)
 
 

@@ -53,6 +53,8 @@ def test_tune_on_dask_equals_local(scheduler):
     ]
     local = cli(*args)
     remote = cli(*args, "--backend", "dask", "--scheduler", scheduler)
+    # same machine, same code, one BLAS thread on both sides (the simulator pins it): the same
+    # floating-point operations, so equality holds on any CPU
     assert remote["gains"] == local["gains"] and remote["cost"] == local["cost"]
 
 

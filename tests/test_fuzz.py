@@ -130,7 +130,10 @@ def test_a_bad_value_gets_an_error_naming_its_key(path, value):
         except ConfigError as exc:
             text = str(exc)
             assert "\n" not in text
-            assert ".".join(path[:-1]) in text, (path, value, text)
+            # [simulation] holds the scenarios' defaults: a value that is valid there can still
+            # break a scenario using it (a road window past a shorter horizon), named as such
+            where = ("scenarios.",) if path[0] == "simulation" else ()
+            assert any(w in text for w in (".".join(path[:-1]), *where)), (path, value, text)
 
 
 @settings(max_examples=150, deadline=None, phases=PHASES)

@@ -98,6 +98,8 @@ def test_kill_9_and_resume_equals_uninterrupted(tmp_path, tuner, budget, opts):
     r = run_cli("tune", "--resume", str(tmp_path / "run"), "--json", timeout=600)
     assert r.returncode == 0, r.stderr
     a, b = json.loads(out_ref), json.loads(r.stdout)
+    # exact: a replay on the same machine repeats the same floating-point operations (one BLAS
+    # thread in every process, pinned by the simulator)
     assert b["n_evals"] == a["n_evals"] <= budget
     assert b["gains"] == a["gains"] and b["cost"] == a["cost"]
     # the history on disk is the whole run's, and holds the killed run's batches unchanged
