@@ -20,7 +20,7 @@ from tuning import report
 from tuning.config import load
 from tuning.paper import TABLE3, TABLE4, TABLE5, TABLE6
 from tuning.run import problem_from_config, run_tuner
-from tuning.simulate import simulate
+from tuning.simulation import simulate
 from tuning.tuners import make_tuner, ultimate_point
 
 ROOT = Path(__file__).resolve().parents[1]

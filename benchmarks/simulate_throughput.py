@@ -27,7 +27,7 @@ from tuning.loop import Loop
 from tuning.plant import QuarterCar
 from tuning.scenario import Scenario
 from tuning.signals import constant
-from tuning.simulate import batches, discretise, simulate
+from tuning.simulation import batches, discretise, simulate
 
 LOOP = Loop(QuarterCar().linear_plant())
 SC1 = Scenario("1", 300.0, 0.01, setpoint=constant(0.05))
@@ -93,7 +93,7 @@ def peak_memory_mb(S: int) -> float:
     code = (
         f"import resource, sys; sys.path.insert(0, {here!r});"
         "from simulate_throughput import candidates, LOOP, SC1;"
-        "from tuning.simulate import simulate; from tuning.controllers import PID;"
+        "from tuning.simulation import simulate; from tuning.controllers import PID;"
         f"simulate(LOOP, SC1, PID(), candidates({S}));"
         "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)"
     )

@@ -12,7 +12,7 @@ import pytest
 from tuning import comparison as compare
 from tuning.config import load
 from tuning.run import problem_from_config
-from tuning.simulate import batches
+from tuning.simulation import batches
 
 from conftest import PAPER
 

@@ -15,7 +15,7 @@ from tuning.interop import closed_loop, pid_transfer_function, plant_from_contro
 from tuning.loop import Loop
 from tuning.scenario import Scenario
 from tuning.signals import constant
-from tuning.simulate import simulate
+from tuning.simulation import simulate
 
 from conftest import PAPER
 

@@ -140,7 +140,7 @@ def test_tmax_beyond_the_horizon_shows_the_horizon_and_bad_tmax_is_an_error(tmp_
 
 
 def test_open_loop_tmax(tmp_path, figures, paper):
-    from tuning.simulate import simulate
+    from tuning.simulation import simulate
 
     resp = simulate(paper.loop, paper.scenario("C"), trajectories=True)
     report.plot_open_loop(tmp_path, paper.scenario("C"), resp, tmax=12.5)
@@ -169,7 +169,7 @@ def test_without_tmax_a_zoom_shows_the_early_transient(
 def test_a_figure_without_an_early_transient_has_no_zoom(tmp_path, figures, paper):
     # scenario B: zero force until the first switch at 5 s, so nothing moves before the first
     # input change and there is no early transient to enlarge (configs/paper.toml)
-    from tuning.simulate import simulate
+    from tuning.simulation import simulate
 
     resp = simulate(paper.loop, paper.scenario("B"), trajectories=True)
     report.plot_open_loop(tmp_path, paper.scenario("B"), resp)

@@ -10,7 +10,7 @@ from tuning.loop import Loop
 from tuning.plant import QuarterCar
 from tuning.scenario import Scenario
 from tuning.signals import constant
-from tuning.simulate import batches, simulate
+from tuning.simulation import batches, simulate
 
 from conftest import rel_err
 

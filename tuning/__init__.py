@@ -18,7 +18,6 @@ the nouns they work with (`Loop`, `Scenario`, `Problem`, `Result`, `Gains`, ...)
 with the registries of tuners and objectives for plugins.
 """
 
-import tuning.simulate as _simulate_module  # noqa: F401
 from tuning.api import compare, resume, simulate, step_scenario, tune
 from tuning.config import Config, ControllerSpec, load
 from tuning.controllers import IMC, PID, Gains
@@ -32,7 +31,7 @@ from tuning.result import Result
 from tuning.scenario import Scenario
 from tuning.session import CompareInterrupted, RunInterrupted
 from tuning.signals import PiecewiseConstant, constant, random_bumps, table
-from tuning.simulate import CRITERIA, Response
+from tuning.simulation import CRITERIA, Response
 from tuning.tuners import TUNERS, Tuner, make_tuner, register_tuner
 from tuning.units import Units
 

@@ -77,7 +77,7 @@ def block_size(S: int) -> int:
     return 4 if S <= 4 else 16
 
 
-#: the one signature every variant is compiled for (what `tuning.simulate` passes)
+#: the one signature every variant is compiled for (what `tuning.simulation` passes)
 #: (the scenario's samples ``w`` and ``r`` are read-only arrays)
 _A2, _A3 = nbt.Array(nbt.float64, 2, "C"), nbt.Array(nbt.float64, 3, "C")
 _R1, _R2 = (nbt.Array(nbt.float64, d, "C", readonly=True) for d in (1, 2))
@@ -314,7 +314,7 @@ def variants(
     list of (int, int)
         In the order they are first needed, without repeats.
     """
-    from tuning.simulate import batches  # here: tuning.simulate imports this module
+    from tuning.simulation import batches  # here: tuning.simulation imports this module
 
     found: list[tuple[int, int]] = []
     if tuned is not None:

@@ -24,7 +24,7 @@ from tuning.errors import ConfigError
 from tuning.loop import Loop
 from tuning.plant import LinearPlant, QuarterCar
 from tuning.result import Result
-from tuning.simulate import Response
+from tuning.simulation import Response
 
 System = Any  # a path, a Config, a Loop, a LinearPlant, a QuarterCar or a python-control system
 
@@ -305,7 +305,7 @@ def simulate(
     dict of str to Response
         One response per controller, by name; for an open-loop scenario, ``{"open loop": ...}``.
     """
-    from tuning.simulate import simulate as run
+    from tuning.simulation import simulate as run
 
     cfg, name = config_for(system, scenario, overrides)
     sc = cfg.scenario(name or cfg.default_scenario())

@@ -155,7 +155,7 @@ def _simulate(args: argparse.Namespace) -> int:
     specs += [cfg.controller(n) for n in args.controller or cfg.controllers]
     _kernel.prepare(cfg.loop, [(c.controller, c.gains) for c in specs])
     if scenario.open_loop or not specs:
-        from tuning.simulate import simulate
+        from tuning.simulation import simulate
 
         # an open-loop scenario, or a config without controllers: the plant alone, driven by
         # the scenario's force (or, in a closed-loop scenario, by u = the set-point signal)

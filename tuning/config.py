@@ -23,7 +23,7 @@ from tuning.loop import Loop
 from tuning.plant import LinearPlant, QuarterCar, plant_from_ss, plant_from_tf
 from tuning.scenario import Scenario
 from tuning.signals import PiecewiseConstant, constant, random_bumps, table
-from tuning.simulate import Response, simulate
+from tuning.simulation import Response, simulate
 from tuning.units import Units
 
 _TUNING = schema.TUNING

@@ -123,7 +123,7 @@ def closed_loop(loop: Loop, controller: PID | IMC, gains: Gains | None = None) -
         Input ``r``, outputs ``y`` (the plant output) and ``u`` (the control input), the very
         matrices the simulator discretises (states: plant, controller and actuator, sensor).
     """
-    from tuning.simulate import batches
+    from tuning.simulation import batches
 
     if isinstance(controller, PID):
         if gains is None:

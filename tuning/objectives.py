@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 
 from tuning.errors import ConfigError
 from tuning.registry import Registry
-from tuning.simulate import CRITERIA, Response
+from tuning.simulation import CRITERIA, Response
 
 Array = NDArray[np.float64]
 
@@ -104,7 +104,7 @@ def weighted(weights: dict[str, float]) -> Objective:
     Parameters
     ----------
     weights : dict of str to float
-        Criterion name (see `tuning.simulate.CRITERIA`) to weight (in the inverse unit of
+        Criterion name (see `tuning.simulation.CRITERIA`) to weight (in the inverse unit of
         the criterion, so that every term is dimensionless or shares the objective's unit).
     """
     if not weights:

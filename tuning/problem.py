@@ -22,7 +22,7 @@ from tuning.errors import ConfigError
 from tuning.loop import Loop
 from tuning.objectives import Objective
 from tuning.scenario import Scenario
-from tuning.simulate import simulate
+from tuning.simulation import simulate
 
 Array = NDArray[np.float64]
 

@@ -19,7 +19,7 @@ from tuning.controllers import Gains
 from tuning.errors import ConfigError
 from tuning.problem import PENALTY
 from tuning.scenario import Scenario
-from tuning.simulate import CRITERIA, Response
+from tuning.simulation import CRITERIA, Response
 from tuning.units import SUSPENSION, Units
 
 #: JSON/report keys of a closed-loop controller, in order (see the README)

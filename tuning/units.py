@@ -36,7 +36,7 @@ class Units:
         return self.u
 
     def of(self, criterion: str) -> str:
-        """Unit of a criterion of `tuning.simulate.CRITERIA` (``"ise"`` → ``"m²·s"``)."""
+        """Unit of a criterion of `tuning.simulation.CRITERIA` (``"ise"`` → ``"m²·s"``)."""
         y2 = f"{self.y}²" if self.y else ""
         table = {
             "overshoot": "%",
