@@ -17,10 +17,8 @@ import platform
 import time
 from pathlib import Path
 
-from tuning import comparison as compare
+import tuning
 from tuning import report
-from tuning.cli import DEFAULT_TUNERS
-from tuning.config import load
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -32,12 +30,18 @@ def main() -> None:
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results")
     args = ap.parse_args()
-    cfg = load(ROOT / "configs" / "paper.toml")
-    cells = compare.plan(DEFAULT_TUNERS, args.seeds, ["1", "2"], ["ise", "itae"])
+    cfg = tuning.load(ROOT / "configs" / "paper.toml")
     t0 = time.perf_counter()
-    records = compare.run(cfg.data, cells, args.budget, args.jobs)
+    full = tuning.compare(
+        cfg,
+        seeds=args.seeds,
+        budget=args.budget,
+        scenarios=["1", "2"],
+        objectives=["ise", "itae"],
+        n_jobs=args.jobs,
+    )
     wall = time.perf_counter() - t0
-    summary = compare.summarise(records)
+    records, summary = full["cells"], full["summary"]
     doc = {
         "benchmark": "compare_tuners",
         "budget": args.budget,
@@ -51,7 +55,7 @@ def main() -> None:
     (args.out / "compare.json").write_text(json.dumps(doc, indent=1) + "\n")
     (args.out / "compare-full.json").write_text(json.dumps(dict(doc, cells=records)) + "\n")
     figdir = args.out / "compare"
-    report.plot_convergence(figdir, records)
+    report.plot_convergence(figdir, records, units=cfg.units)
     md = [
         "# Tuner comparison",
         "",
@@ -62,7 +66,7 @@ def main() -> None:
         "it took them.",
         "",
         "```",
-        report.compare_tables(summary),
+        report.compare_tables(summary, units=cfg.units),
         "```",
         "",
     ]

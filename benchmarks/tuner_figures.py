@@ -18,9 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tuning.config import load
-from tuning.run import problem_from_config, run_tuner
-from tuning.tuners import make_tuner
+import tuning
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER_GA_ISE = 8.4489e-4
@@ -43,15 +41,18 @@ def main() -> None:
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--out", type=Path)
     args = ap.parse_args()
-    cfg = load(ROOT / "configs" / "paper.toml")
+    cfg = tuning.load(ROOT / "configs" / "paper.toml")
     rows = []
     for label, name, options, budget in RUNS:
         opts = cfg.tuning.options.get(name, {}) if options is None else options
         seeds = range(1 if budget == 1 else args.seeds)
         res = []
         for seed in seeds:
-            problem = problem_from_config(cfg, budget=budget, jobs=args.jobs)
-            res.append(run_tuner(make_tuner(name, opts), problem, seed))
+            res.append(
+                tuning.tune(
+                    cfg, tuner=name, options=opts, budget=budget, seed=seed, n_jobs=args.jobs
+                )
+            )
         costs = np.array([r.cost for r in res])
         rows.append(
             {
