@@ -55,3 +55,21 @@ def raises_for_large_gain(response):
     if np.any(response["overshoot"] > 100):
         raise ValueError("overshoot too large to score")
     return response["ise"]
+
+
+def slow_ise(response):
+    """ISE, after a second's sleep per batch: a run that a signal must stop mid-objective."""
+    import time
+
+    time.sleep(1.0)
+    return response["ise"]
+
+
+slow_ise.trajectories = False
+
+
+def exits(response):
+    """Calls sys.exit(0) instead of returning costs."""
+    import sys
+
+    sys.exit(0)

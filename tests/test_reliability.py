@@ -471,3 +471,60 @@ def test_jobs_change_nothing_on_a_blas_that_rounds_by_thread_count():
         [sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=600
     )
     assert r.returncode == 0, r.stderr[-2000:]
+
+
+def test_sigterm_inside_an_objective_stops_the_run_and_blames_no_candidate(tmp_path):
+    # SIGTERM arrives while the objective sleeps: the run stops at once with the best so far
+    # (exit 143), and no candidate is penalised for the signal
+    p = tune(
+        str(PAPER),
+        "--tuner",
+        "random",
+        "--budget",
+        "100000",
+        "--objective",
+        "plugins_for_tests:slow_ise",
+        *COMMON,
+        "--set",
+        "tuners.random.batch=20",
+        "--out",
+        str(tmp_path),
+    )
+    wait_lines(tmp_path / "history.jsonl", 2, p)
+    t0 = time.time()
+    p.send_signal(signal.SIGTERM)
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == 143, err
+    assert time.time() - t0 < 2.0 + 1.0  # the objective's 1 s sleep at most, plus the save
+    saved = json.loads((tmp_path / "result.json").read_text())
+    assert saved["interrupted"] is True
+    assert not any("Signal" in r for r in saved["history"]["reason"])
+
+
+def test_ctrl_c_reaches_a_long_compiled_batch():
+    # the kernel releases the GIL and runs in a thread: an interrupt is handled while it runs
+    import _thread
+    import threading
+
+    from tuning import load
+    from tuning.scenario import Scenario
+    from tuning.signals import constant
+
+    cfg = load(PAPER)
+    spec = cfg.controller("P")
+    spec.simulate(cfg.loop, Scenario("warm", 1.0, 0.01, setpoint=constant(0.05)))  # compiled
+    long = Scenario("long", 1e5, 0.01, setpoint=constant(0.05))  # 1e7 steps: seconds of work
+    def interrupt_once_the_kernel_runs():
+        t0 = time.time()
+        while not any(t.name == "tuning-kernel" for t in threading.enumerate()):
+            if time.time() - t0 > 10:
+                break  # no kernel thread at all: interrupt anyway, the assertion below fails
+            time.sleep(0.01)
+        time.sleep(0.1)
+        _thread.interrupt_main()
+
+    threading.Thread(target=interrupt_once_the_kernel_runs, daemon=True).start()
+    with pytest.raises(KeyboardInterrupt):
+        spec.simulate(cfg.loop, long)
+    still_running = [t for t in threading.enumerate() if t.name == "tuning-kernel"]
+    assert still_running, "the interrupt was only handled after the batch had finished"

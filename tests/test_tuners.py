@@ -271,6 +271,7 @@ def test_cli_rules_report_the_ultimate_point():
         (["--set", "bounds.kc=[-1, 1e3]"], "log-scale"),
         (["--scenario", "A"], "open loop"),
         (["--objective", "plugins_for_tests:nan_cost"], "returned NaN"),
+        (["--objective", "plugins_for_tests:exits"], "raised SystemExit(0)"),
     ],
 )
 def test_cli_tune_bad_input(extra, message):

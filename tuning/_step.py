@@ -46,7 +46,7 @@ A_HIT, A_K, A_ZA, A_ZB = 10, 13, 16, 19  # three rows each, for the 10 %, 90 % a
 N_ACC = 22
 
 
-@njit(cache=True, fastmath={"contract"}, error_model="numpy")
+@njit(cache=True, nogil=True, fastmath={"contract"}, error_model="numpy")
 def step_batch(phi, gam, cy, dy, cu, du, w, r, dt, norm, band, out, y_traj, u_traj):
     S = phi.shape[2]
     K1 = w.shape[0]

@@ -329,12 +329,18 @@ class Problem:
         name = self.objective.name
         why = ["" if s else "unstable loop" for s in resp.stable]
         try:
-            c = np.asarray(self.objective(resp), dtype=float)
+            c = np.asarray(self._call_objective(resp), dtype=float)
+        except ConfigError:
+            raise
         except Exception:
             c = np.full(n, np.nan)
             for i in range(n):
                 try:
-                    c[i] = np.asarray(self.objective(resp.subset(np.array([i]))), dtype=float)[0]
+                    c[i] = np.asarray(
+                        self._call_objective(resp.subset(np.array([i]))), dtype=float
+                    )[0]
+                except ConfigError:
+                    raise
                 except Exception as exc:
                     why[i] = why[i] or f"objective raised {type(exc).__name__}: {exc}"
         if c.shape != (n,):
@@ -353,6 +359,19 @@ class Problem:
                 "it must return a finite cost per candidate"
             )
         return c, why
+
+    def _call_objective(self, resp):
+        """The objective's costs; an objective that exits the interpreter is a ConfigError.
+
+        Signals (KeyboardInterrupt, `tuning.session.SignalError`) pass through untouched.
+        """
+        try:
+            return self.objective(resp)
+        except SystemExit as exc:
+            raise ConfigError(
+                f"objective {self.objective.name!r} raised SystemExit({exc.code!r}); an "
+                "objective must return one cost per candidate, not exit"
+            ) from None
 
     def penalties(self) -> dict[str, int]:
         """How many candidates were penalised, by reason."""

@@ -9,7 +9,9 @@ eigenvalues before stepping: they are not stepped, and their criteria are +inf.
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from joblib import Parallel, delayed
@@ -152,6 +154,29 @@ def _steady_state(batch: Batch, w_final: Array) -> Array:
     return out
 
 
+def _interruptible(fn: Any, *args: Any) -> None:
+    """``fn(*args)`` for a compiled kernel that releases the GIL, run so that signals get through.
+
+    The kernel runs in a daemon thread while this thread waits in short slices: Ctrl-C or
+    SIGTERM raise here within ~0.1 s instead of after the whole batch (a 2e7-step batch takes
+    seconds). An interrupted kernel finishes in the background into arrays nobody reads.
+    """
+    error: list[BaseException] = []
+
+    def run() -> None:
+        try:
+            fn(*args)
+        except BaseException as exc:  # noqa: BLE001  (re-raised in the caller's thread)
+            error.append(exc)
+
+    thread = threading.Thread(target=run, name="tuning-kernel", daemon=True)
+    thread.start()
+    while thread.is_alive():
+        thread.join(0.1)
+    if error:
+        raise error[0]
+
+
 def _run_batch(batch: Batch, scenario: Scenario, trajectories: bool) -> tuple[Array, ...]:
     """Step one batch through the scenario; returns (criteria array, stable, y, u)."""
     S = batch.size
@@ -171,7 +196,8 @@ def _run_batch(batch: Batch, scenario: Scenario, trajectories: bool) -> tuple[Ar
         out = np.empty((kern.N_OUT, good.size))
         ys = np.empty((good.size, K1)) if trajectories else np.empty((0, 0))
         us = np.empty((good.size, K1)) if trajectories else np.empty((0, 0))
-        kern.kernel(phi.shape[1], kern.block_size(good.size))(
+        _interruptible(
+            kern.kernel(phi.shape[1], kern.block_size(good.size)),
             np.ascontiguousarray(phi.transpose(1, 2, 0)),
             np.ascontiguousarray(gam.transpose(1, 2, 0)),
             np.ascontiguousarray(sub.Cy.T),
