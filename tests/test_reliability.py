@@ -248,41 +248,61 @@ def test_bayes_out_keeps_no_database(tmp_path):
     ]
 
 
+def test_a_symlink_in_a_run_directory_is_refused(tmp_path):
+    # a planted link must not make a resumed run append outside its directory
+    run = tmp_path / "run"
+    r = run_cli(
+        "tune",
+        str(PAPER),
+        "--tuner",
+        "random",
+        "--budget",
+        "32",
+        "--set",
+        "tuners.random.batch=16",
+        *COMMON,
+        "--out",
+        str(run),
+        timeout=300,
+    )
+    assert r.returncode == 0, r.stderr
+    (run / "result.json").unlink()
+    outside = tmp_path / "outside.txt"
+    outside.write_text((run / "history.jsonl").read_text())
+    (run / "history.jsonl").unlink()
+    (run / "history.jsonl").symlink_to(outside)
+    before = outside.read_bytes()
+    r = run_cli("tune", "--resume", str(run), timeout=300)
+    assert r.returncode == 2 and "symbolic link" in r.stderr, r.stderr
+    assert outside.read_bytes() == before
+
+
 def test_resume_without_checkpoint(tmp_path):
     r = run_cli("tune", "--resume", str(tmp_path), timeout=120)
     assert r.returncode == 2 and "no run.json there" in r.stderr
 
 
-@pytest.mark.slow
-def test_bayes_with_a_storage_resumes_from_its_sqlite_study(tmp_path):
-    import optuna
-
+def test_bayes_resume_never_reopens_its_storage(tmp_path):
+    # Optuna keeps CMA-ES state pickled in an RDB storage: a tampered study.db must never be
+    # opened on --resume. The resumed run replays in memory and ends as the original did.
     url = f"sqlite:///{tmp_path / 'study.db'}"
-    p = tune(
-        str(PAPER),
-        "--tuner",
-        "bayes",
-        "--budget",
-        "400",
-        *COMMON,
-        "--set",
-        "tuners.bayes.batch=4",
-        "--set",
-        f"tuners.bayes.storage='{url}'",
-        "--out",
-        str(tmp_path),
-    )
-    wait_lines(tmp_path / "history.jsonl", 20, p)
-    p.send_signal(signal.SIGKILL)
-    p.wait(timeout=60)
-    done = (tmp_path / "history.jsonl").read_text().count("\n")
-    r = run_cli("tune", "--resume", str(tmp_path), "--json", timeout=600)
+    args = ["--tuner", "bayes", "--budget", "48", *COMMON, "--set", "tuners.bayes.batch=4"]
+    args += ["--set", "tuners.bayes.refine=0.5", "--set", f"tuners.bayes.storage='{url}'"]
+    r = run_cli("tune", str(PAPER), *args, "--out", str(tmp_path), timeout=300)
     assert r.returncode == 0, r.stderr
-    assert json.loads(r.stdout)["n_evals"] == 400
-    study = optuna.load_study(study_name="tuning", storage=url)
-    complete = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
-    assert len(complete) == 400 and done < 100
-    assert all(t.state != optuna.trial.TrialState.RUNNING for t in study.trials)
+    ref = json.loads(r.stdout)
+    # the run "was killed" after 6 of its 12 batches: its result and half its history gone
+    (tmp_path / "result.json").unlink()
+    hist = tmp_path / "history.jsonl"
+    hist.write_text("".join(hist.read_text().splitlines(keepends=True)[:6]))
+    poison = b"not a database: anything read from here would be a bug"
+    (tmp_path / "study.db").write_bytes(poison)
+    again = run_cli("tune", "--resume", str(tmp_path), "--json", timeout=300)
+    assert again.returncode == 0, again.stderr
+    assert "storage is not reopened" in again.stderr
+    b = json.loads(again.stdout)
+    assert (b["gains"], b["cost"], b["n_evals"]) == (ref["gains"], ref["cost"], ref["n_evals"])
+    assert (tmp_path / "study.db").read_bytes() == poison
 
 
 @pytest.mark.slow
@@ -514,6 +534,7 @@ def test_ctrl_c_reaches_a_long_compiled_batch():
     spec = cfg.controller("P")
     spec.simulate(cfg.loop, Scenario("warm", 1.0, 0.01, setpoint=constant(0.05)))  # compiled
     long = Scenario("long", 1e5, 0.01, setpoint=constant(0.05))  # 1e7 steps: seconds of work
+
     def interrupt_once_the_kernel_runs():
         t0 = time.time()
         while not any(t.name == "tuning-kernel" for t in threading.enumerate()):

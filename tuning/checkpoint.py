@@ -50,6 +50,35 @@ def write_atomic(path: Path, text: str) -> None:
         raise
 
 
+def append_line(path: Path, line: str) -> None:
+    """Append one line to ``path`` and fsync it; never through a symbolic link.
+
+    A run directory is the run's own: a link planted in it must not make the run write
+    elsewhere (``O_NOFOLLOW`` refuses to open a link; the error is one line).
+    """
+    try:
+        fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT | os.O_NOFOLLOW, 0o666)
+    except OSError as exc:
+        raise ConfigError(
+            f"cannot append to {str(path)!r}: {exc.strerror} (a run's files must be regular "
+            "files in its directory, not links)"
+        ) from None
+    with os.fdopen(fd, "a", encoding="utf-8") as f:
+        f.write(line)
+        f.flush()
+        os.fsync(f.fileno())
+
+
+def _no_links(directory: Path) -> None:
+    """Refuse a run directory whose files are symbolic links (they could point anywhere)."""
+    for name in ("run.json", "history.jsonl", "result.json"):
+        if (directory / name).is_symlink():
+            raise ConfigError(
+                f"--resume {str(directory)!r}: {name} is a symbolic link; a run directory "
+                "holds regular files only"
+            )
+
+
 class Checkpoint:
     """The checkpoint directory of one tuning run.
 
@@ -77,6 +106,7 @@ class Checkpoint:
     @classmethod
     def open(cls, directory: Path) -> tuple[Checkpoint, list[dict[str, Any]]]:
         """An existing checkpoint and its recorded batches, for ``--resume``."""
+        _no_links(directory)
         try:
             meta = json.loads((directory / "run.json").read_text(encoding="utf-8"))
         except FileNotFoundError:
@@ -119,11 +149,7 @@ class Checkpoint:
             "reason": h.reason[-1],
             "time": float(h.time[-1][0]) if len(h.time[-1]) else 0.0,
         }
-        line = json.dumps(rec) + "\n"
-        with open(self.history, "a", encoding="utf-8") as f:
-            f.write(line)
-            f.flush()
-            os.fsync(f.fileno())
+        append_line(self.history, json.dumps(rec) + "\n")
 
 
 def replay_batches(

@@ -219,7 +219,6 @@ class Problem:
         self.t0: float | None = None
         self.replay: deque[tuple[Array, Array, Array, list[str]]] = deque()
         self.replaying = False
-        self.resuming = False
         self.listeners: list = []
 
     @property
@@ -279,16 +278,6 @@ class Problem:
         for listener in self.listeners:
             listener(self)
         return costs
-
-    def preload(self, batches: list[tuple[Array, Array, Array, list[str]]]) -> None:
-        """Count recorded batches as evaluated, without simulating them again.
-
-        For a resumed run whose tuner keeps its own state (an Optuna study in a database).
-        """
-        self.resuming = bool(batches)
-        for batch in batches:
-            self.replay.append(batch)
-            self.evaluate(batch[0])
 
     def _simulate(self, K: Array):
         """Simulate a batch; a batch whose worker process died is retried once."""

@@ -15,14 +15,14 @@ far: it is written to the run's directory, and `RunInterrupted` carries it to th
 from __future__ import annotations
 
 import json
-import os
 import signal
 import time
+import warnings
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from tuning.checkpoint import Checkpoint, replay_batches, write_atomic
+from tuning.checkpoint import Checkpoint, append_line, replay_batches, write_atomic
 from tuning.config import Config, build
 from tuning.errors import ConfigError
 from tuning.problem import Problem, WorkerError
@@ -179,7 +179,9 @@ def resume(
                 "(one of them was changed); start a new run"
             )
         return replace(done, loop=cfg.loop)
-    return _run(cfg, ckpt.meta, ckpt, batches, n_jobs, progress, handle_sigterm, directory)
+    return _run(
+        cfg, ckpt.meta, ckpt, batches, n_jobs, progress, handle_sigterm, directory, resumed=True
+    )
 
 
 def _run(
@@ -191,11 +193,21 @@ def _run(
     progress: bool,
     handle_sigterm: bool,
     save_to: Path | None,
+    resumed: bool = False,
 ) -> Result:
     from tuning.progress import ProgressBar
 
     name = meta["tuner"]
-    tuner = make_tuner(name, meta["options"])
+    options = dict(meta["options"])
+    if resumed and options.pop("storage", None) is not None:
+        # a storage is never reopened on resume: Optuna pickles state into it, and nothing a
+        # run directory names is unpickled; the run is replayed in memory from its seed
+        warnings.warn(
+            f"{name}: resumed by replay in memory; its storage is not reopened (it holds the "
+            "trials up to the interruption)",
+            stacklevel=2,
+        )
+    tuner = make_tuner(name, options)
     problem = problem_from_config(
         cfg,
         scenario=meta["scenario"],
@@ -203,10 +215,7 @@ def _run(
         budget=meta["budget"],
         jobs=n_jobs,
     )
-    if getattr(tuner, "resumes_from_storage", False):
-        problem.preload(replay_batches(batches))
-    else:
-        problem.replay.extend(replay_batches(batches))
+    problem.replay.extend(replay_batches(batches))
     if ckpt is not None:
         problem.listeners.append(ckpt.append)
     bar = ProgressBar(problem.budget) if progress else None
@@ -320,6 +329,8 @@ def compare(
     cells = plan_cells(tuners, seeds, scenarios, objectives)
     log = out / "cells.jsonl" if out else None
     done_records: dict[tuple, dict] = {}
+    if log is not None and log.is_symlink():
+        raise ConfigError(f"{log} is a symbolic link; a comparison writes regular files only")
     if resume:
         if log is None or not log.exists():
             raise ConfigError(
@@ -340,10 +351,7 @@ def compare(
     def on_done(done: int, total: int, rec: dict) -> None:
         finished_now.append(rec)
         if log is not None:
-            with open(log, "a", encoding="utf-8") as f:
-                f.write(json.dumps(dict(rec, budget=budget, config_digest=cfg.digest)) + "\n")
-                f.flush()
-                os.fsync(f.fileno())
+            append_line(log, json.dumps(dict(rec, budget=budget, config_digest=cfg.digest)) + "\n")
         if on_progress is not None:
             on_progress(done + len(done_records), len(cells))
 

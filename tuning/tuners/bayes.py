@@ -42,11 +42,11 @@ class Bayes:
         Initial step of the refinement, relative to each parameter's (log-)range.
     storage : str or None
         Optuna storage URL, e.g. ``"sqlite:///out/study.db"``: the study can then be inspected
-        with Optuna's own tools and shared by several processes, and a resumed run continues
-        it (settling the trials its interrupted run left running; do not resume a run whose
-        study another process is still working on). None (the default) keeps it in memory;
-        ``tuning tune --out DIR`` then resumes by replaying the run from its seed, which
-        gives exactly the uninterrupted result.
+        with Optuna's own tools and shared by several processes. None (the default) keeps it
+        in memory. A run resumed with ``tuning tune --resume DIR`` never reopens a storage
+        (Optuna keeps its CMA-ES state pickled there, and a run directory's files are never
+        unpickled): it replays the run from its seed in memory, which gives exactly the
+        uninterrupted result.
     study_name : str
         Name of the study in the storage.
     """
@@ -58,11 +58,6 @@ class Bayes:
     sigma0: float = 0.05
     storage: str | None = None
     study_name: str = "tuning"
-
-    @property
-    def resumes_from_storage(self) -> bool:
-        """A resumed run continues the study in its storage instead of replaying it."""
-        return self.storage is not None
 
     def __post_init__(self) -> None:
         if self.sampler not in SAMPLERS:
@@ -136,20 +131,6 @@ class Bayes:
         }
         seed = int(rng.integers(2**31))
         study = self._open_study(optuna, seed)
-        if problem.resuming:
-            # trials asked by the interrupted run but never told: told their recorded cost
-            # where the checkpoint holds them (killed between scoring and telling), else
-            # failed (killed while scoring: the batch in flight)
-            from optuna.trial import TrialState
-
-            K, cost, _, _ = problem.history.arrays()
-            recorded = {tuple(k): float(c) for k, c in zip(K.tolist(), cost, strict=True)}
-            for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
-                key = (t.params.get("kc"), t.params.get("ti"), t.params.get("td"))
-                if key in recorded:
-                    study.tell(t.number, recorded[key])
-                else:
-                    study.tell(t.number, state=TrialState.FAIL)
         n_global = max(1, int(round((1.0 - self.refine) * problem.budget)))
         refining = self.refine == 0 or self.sampler == "cmaes"
         while not problem.exhausted:
