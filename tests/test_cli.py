@@ -3,6 +3,7 @@
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -123,3 +124,14 @@ def test_missing_and_malformed_config(tmp_path):
 def test_debug_shows_the_traceback():
     code, _, err = run("--debug", "simulate", str(PAPER), "--set", "plant.ms=-1")
     assert code != 0 and "Traceback" in err
+
+
+def test_a_config_controller_that_fails_never_loses_the_tuning(tmp_path, capsys):
+    # 1/s with an IMC: the IMC is refused (not a stable plant), the tuned PID is shown and saved
+    cfg = Path(__file__).parent / "integrator_with_imc.toml"
+    code = main(["tune", str(cfg), "--tuner", "random", "--budget", "32", "--out", str(tmp_path)])
+    out, err = capsys.readouterr()
+    assert code == 0, err
+    assert "random on ise" in out and "tuned(random)" in out
+    assert "controller 'IMC' not shown: IMC needs a stable plant" in err
+    assert (tmp_path / "result.json").exists()

@@ -306,8 +306,12 @@ def _tune(args: argparse.Namespace) -> int:
         }
         print(json.dumps(doc, indent=2))
         return 0
+    skipped = []
     for n, c in cfg.controllers.items():
-        results[n] = (c.gains, c.simulate(cfg.loop, scenario))
+        try:  # the tuning is done and saved: a config controller that fails is only skipped
+            results[n] = (c.gains, c.simulate(cfg.loop, scenario))
+        except ConfigError as exc:
+            skipped.append(f"tuning: warning: controller {n!r} not shown: {exc}")
     g = result.gains
     rate = result.n_evals / max(result.wall_time_s, 1e-9)
     kc_unit = f" {cfg.units.kc}" if cfg.units.kc else ""
@@ -330,6 +334,8 @@ def _tune(args: argparse.Namespace) -> int:
         f"({rate:,.0f}/s){extra}\npenalised candidates: {result.n_penalised} ({pen})\n"
     )
     print(report.closed_loop_tables(scenario, results, units=cfg.units))
+    for line in skipped:
+        print(line, file=sys.stderr)
     return 0
 
 

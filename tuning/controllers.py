@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tuning.errors import ConfigError
-from tuning.plant import TransferFunction, canonical
+from tuning.plant import LinearPlant, TransferFunction, canonical
 
 Array = NDArray[np.float64]
 
@@ -221,6 +221,11 @@ def structure_groups(K: Array) -> list[Array]:
     return [np.flatnonzero(key == k) for k in np.unique(key)]
 
 
+#: highest IMC filter order: beyond it the filter's poles, r points on a circle of radius 1/λ,
+#: are too close together for a realisation in double precision to mean anything
+MAX_IMC_ORDER = 20
+
+
 @dataclass(frozen=True)
 class IMC:
     """Internal model controller of eqs. (9)–(10) in its feedback form.
@@ -251,36 +256,60 @@ class IMC:
             raise ConfigError(f"model must be 'loop' or 'plant' (got {self.model!r})")
 
     def zpk(
-        self, gp: TransferFunction, tau_v: float | None, tau_m: float | None
+        self, gp: TransferFunction | LinearPlant, tau_v: float | None, tau_m: float | None
     ) -> tuple[Array, Array, float]:
         """Zeros, poles and gain of ``Gv·Gc`` (controller in series with the actuator).
 
         Built from the roots of the factors, so that the actuator (and, for ``model="loop"``,
         the sensor) cancel exactly rather than numerically. A lag that is None is absent:
-        it is neither in the model nor in series with the controller.
+        it is neither in the model nor in series with the controller. Given a `LinearPlant`,
+        the plant's poles and zeros come from its realisation (eigenvalues; QZ), not from
+        the roots of its polynomials.
         """
-        num = np.trim_zeros(gp.num, "f")
-        den = np.trim_zeros(gp.den, "f")
-        plant_zeros = np.roots(num)
-        if np.any(plant_zeros.real > 1e-9 * max(1.0, np.max(np.abs(plant_zeros), initial=0))):
+        plant_zeros, plant_poles, k_p = _zpk_of(gp)
+        scale = max(1.0, float(np.max(np.abs(plant_zeros), initial=0)))
+        if np.any(plant_zeros.real > 1e-9 * scale):
+            bad = plant_zeros[plant_zeros.real > 1e-9 * scale]
             raise ConfigError(
                 "IMC needs a minimum-phase model: the plant has zeros with positive real part "
-                f"{plant_zeros[plant_zeros.real > 0]}; use a PID for this plant"
+                f"{np.round(bad, 6).tolist()}; use a PID for this plant"
+            )
+        scale = max(1.0, float(np.max(np.abs(plant_poles), initial=0.0)))
+        if np.any(plant_poles.real >= -1e-12 * scale):
+            bad = plant_poles[plant_poles.real >= -1e-12 * scale]
+            raise ConfigError(
+                f"IMC needs a stable plant: Gp has poles at {np.round(bad, 6).tolist()} (real "
+                "part >= 0), which its feedback form would cancel, leaving a loop that cannot "
+                "reject a load; use a PID for this plant"
             )
         lags = int(tau_v is not None) + int(tau_m is not None)
-        rel = (den.size - 1) - (num.size - 1) + (lags if self.model == "loop" else 0)
-        r = rel if self.order is None else self.order
-        if r < rel:
+        rel = plant_poles.size - plant_zeros.size + (lags if self.model == "loop" else 0)
+        low = max(rel, 1)  # at least the integrator of (λ s + 1)^r − 1
+        r = low if self.order is None else self.order
+        if r < low:
             raise ConfigError(
-                f"IMC order r = {r} is below the model's relative degree {rel}: the controller "
-                f"would be improper; use order >= {rel}"
+                f"IMC order r = {r} is below the model's relative degree {low}: the controller "
+                f"would be improper; use order >= {low}"
+            )
+        if r > MAX_IMC_ORDER:
+            raise ConfigError(
+                f"IMC order r = {r} is above {MAX_IMC_ORDER}: the filter's poles crowd a circle "
+                f"of radius 1/λ and the realisation loses all precision; use order <= "
+                f"{MAX_IMC_ORDER} (the relative degree here is {low})"
+            )
+        with np.errstate(over="ignore", under="ignore", divide="ignore", invalid="ignore"):
+            lam_r = np.float64(self.lam) ** r
+            gain = 1.0 / (k_p * lam_r)
+        if not (np.isfinite(lam_r) and lam_r > 0 and np.isfinite(gain) and gain != 0):
+            raise ConfigError(
+                f"IMC lambda = {self.lam:g} s with order {r} is out of range (λ^r or the "
+                "controller's gain overflows); use a lambda nearer the plant's time constants"
             )
         # (λ s + 1)^r − 1 = 0  ⇔  λ s + 1 = exp(2πik/r), k = 0..r−1 (k = 0 is the integrator)
-        filt_poles = (np.exp(2j * np.pi * np.arange(r) / r) - 1.0) / self.lam
+        filt_poles = (np.exp(2j * np.pi * np.arange(r) / r) - 1.0) / np.float64(self.lam)
         filt_poles = np.where(np.abs(filt_poles.imag) < 1e-14, filt_poles.real, filt_poles)
-        zeros = np.roots(den)
+        zeros = plant_poles
         poles = np.concatenate([plant_zeros, filt_poles])
-        gain = den[0] / (num[0] * self.lam**r)
         if self.model == "loop" and tau_m is not None:
             # Gv·Gc = 1/(Gp·Gm·((λs+1)^r − 1)): the actuator cancels, the sensor adds a zero
             zeros = np.concatenate([zeros, [-1.0 / tau_m]])
@@ -292,7 +321,7 @@ class IMC:
         return zeros, poles, float(gain)
 
     def transfer_function(
-        self, gp: TransferFunction, tau_v: float | None, tau_m: float | None
+        self, gp: TransferFunction | LinearPlant, tau_v: float | None, tau_m: float | None
     ) -> TransferFunction:
         """``Gc`` itself (without the actuator), as polynomials, for reports and tests."""
         z, p, k = self.zpk(gp, tau_v, tau_m)
@@ -302,11 +331,28 @@ class IMC:
             num = np.polymul(num, [tau_v, 1.0])
         return TransferFunction(num, den)
 
-    def block(self, gp: TransferFunction, tau_v: float | None, tau_m: float | None) -> Block:
+    def block(
+        self, gp: TransferFunction | LinearPlant, tau_v: float | None, tau_m: float | None
+    ) -> Block:
         """Controller + actuator as one realisation (S = 1): a cascade of second-order sections."""
         z, p, k = self.zpk(gp, tau_v, tau_m)
         A, B, C, D = _cascade(_sections(z, p, k))
         return Block(A[None], B[None], -B[None], C[None], np.array([D]), np.array([-D]))
+
+
+def _zpk_of(model: TransferFunction | LinearPlant) -> tuple[Array, Array, float]:
+    """Zeros, poles and high-frequency gain k of ``Gp = k Π(s − z)/Π(s − p)``."""
+    if isinstance(model, LinearPlant):
+        zeros, poles = model.zeros(), model.poles()
+        rel = poles.size - zeros.size
+        if rel == 0:
+            k = float(model.D)
+        else:  # the first non-zero Markov parameter C A^(rel−1) B
+            k = float(model.C @ np.linalg.matrix_power(model.A, rel - 1) @ model.B)
+        return zeros, poles, k
+    num = np.trim_zeros(model.num, "f")
+    den = np.trim_zeros(model.den, "f")
+    return np.roots(num), np.roots(den), float(num[0] / den[0])
 
 
 def _groups(roots: Array) -> list[Array]:
@@ -335,8 +381,8 @@ def _sections(z: Array, p: Array, k: float) -> Array:
         zeros = zg[i] if i < len(zg) else np.zeros(0)
         if zeros.size > poles.size:
             raise ConfigError("IMC controller cannot be split into proper sections")
-        b = np.real(np.poly(zeros)) * (k if i == 0 else 1.0)
-        a = np.real(np.poly(poles))
+        b = np.atleast_1d(np.real(np.poly(zeros))) * (k if i == 0 else 1.0)
+        a = np.atleast_1d(np.real(np.poly(poles)))
         sos.append(np.concatenate([np.zeros(3 - b.size), b, np.zeros(3 - a.size), a]))
     return np.array(sos)
 

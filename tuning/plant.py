@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.linalg import eig
 
 from tuning.errors import ConfigError
 
@@ -76,6 +77,30 @@ class LinearPlant:
     def n_states(self) -> int:
         """Number of plant states."""
         return self.A.shape[0]
+
+    def poles(self) -> Array:
+        """Poles of ``Y/U``: the eigenvalues of A (rad/s), from the realisation itself."""
+        return np.linalg.eigvals(self.A)
+
+    def zeros(self) -> Array:
+        """Transmission zeros of ``Y/U`` (rad/s), from the realisation itself.
+
+        The finite eigenvalues of the pencil ``([[A, B], [C, D]], [[I, 0], [0, 0]])``,
+        computed by the QZ algorithm, which stays accurate where the
+        roots of the numerator polynomial do not (a 38th-degree numerator, say).
+        """
+        n = self.n_states
+        M = np.zeros((n + 1, n + 1))
+        M[:n, :n] = self.A
+        M[:n, n] = self.B
+        M[n, :n] = self.C
+        M[n, n] = self.D
+        N = np.zeros((n + 1, n + 1))
+        N[:n, :n] = np.eye(n)
+        w = eig(M, N, right=False, homogeneous_eigvals=True)
+        alpha, beta = w[0], w[1]
+        finite = np.abs(beta) > 1e-12 * np.maximum(np.abs(alpha), 1.0)
+        return alpha[finite] / beta[finite]
 
     def dc_gain(self) -> float:
         """Static gain ``Gp(0)`` of ``Y/U``."""

@@ -263,7 +263,7 @@ def batches(loop: Loop, controller: Controller, K: Array | None) -> list[tuple[A
         ``indices`` into the rows of ``K`` (all of ``[0]`` for an IMC).
     """
     if isinstance(controller, IMC):
-        block = controller.block(loop.plant.gp, loop.tau_v, loop.tau_m)
+        block = controller.block(loop.plant, loop.tau_v, loop.tau_m)
         return [(np.array([0]), loop.closed(block))]
     K = np.atleast_2d(np.asarray(K, dtype=float))
     out = []
