@@ -241,11 +241,9 @@ def test_bayes_out_keeps_no_database(tmp_path):
         timeout=300,
     )
     assert r.returncode == 0, r.stderr
-    assert sorted(p.name for p in tmp_path.iterdir()) == [
-        "history.jsonl",
-        "result.json",
-        "run.json",
-    ]
+    names = sorted(p.name for p in tmp_path.iterdir())
+    assert names == ["history.jsonl", "result.json", "run.json", "run.lock"]
+    assert json.loads((tmp_path / "run.lock").read_text())["command"] == "tuning tune"
 
 
 def test_a_symlink_in_a_run_directory_is_refused(tmp_path):
@@ -549,3 +547,61 @@ def test_ctrl_c_reaches_a_long_compiled_batch():
         spec.simulate(cfg.loop, long)
     still_running = [t for t in threading.enumerate() if t.name == "tuning-kernel"]
     assert still_running, "the interrupt was only handled after the batch had finished"
+
+
+def test_a_second_run_on_a_busy_directory_is_refused(tmp_path):
+    # the first run holds DIR; the second is refused in one line naming the holder, and the
+    # first run's files are left to it
+    first = tune(
+        str(PAPER),
+        "--tuner",
+        "random",
+        "--budget",
+        "100000",
+        *COMMON,
+        "--set",
+        "tuners.random.batch=20",
+        "--out",
+        str(tmp_path),
+    )
+    try:
+        wait_lines(tmp_path / "history.jsonl", 2, first)
+        second = run_cli(
+            "tune",
+            str(PAPER),
+            "--tuner",
+            "random",
+            "--budget",
+            "20",
+            *COMMON,
+            "--out",
+            str(tmp_path),
+            timeout=120,
+        )
+        assert second.returncode == 2, second.stderr
+        assert f"is in use by pid {first.pid}" in second.stderr
+        assert len(second.stderr.strip().splitlines()) == 1
+        resumed = run_cli("tune", "--resume", str(tmp_path), timeout=120)
+        assert resumed.returncode == 2 and f"pid {first.pid}" in resumed.stderr
+    finally:
+        first.send_signal(signal.SIGINT)
+        first.communicate(timeout=60)
+    assert first.returncode == 130
+    assert json.loads((tmp_path / "result.json").read_text())["interrupted"] is True
+    # once the holder is gone (however it ended: the system drops its lock), the directory is
+    # free again
+    r = run_cli(
+        "tune",
+        str(PAPER),
+        "--tuner",
+        "random",
+        "--budget",
+        "20",
+        *COMMON,
+        "--set",
+        "tuners.random.batch=20",
+        "--out",
+        str(tmp_path),
+        timeout=120,
+    )
+    assert r.returncode == 0, r.stderr

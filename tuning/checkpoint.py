@@ -10,9 +10,14 @@ run then ends exactly where an uninterrupted one would.
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import json
 import os
+import socket
 import tempfile
+import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -79,6 +84,52 @@ def _no_links(directory: Path) -> None:
             )
 
 
+LOCK = "run.lock"
+
+
+@contextlib.contextmanager
+def locked(directory: Path, what: str = "tuning tune") -> Iterator[None]:
+    """Hold ``directory`` for this process: a second run on it is refused in one line.
+
+    An advisory lock (``flock``) on ``DIR/run.lock``, which names its holder; the system drops
+    it when the holder ends, however it ends (``kill -9`` included), so it is never stale.
+    """
+    directory.mkdir(parents=True, exist_ok=True)
+    path = directory / LOCK
+    if path.is_symlink():
+        raise ConfigError(f"{path} is a symbolic link; a run directory holds regular files only")
+    fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o666)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            try:
+                holder = json.loads(os.pread(fd, 4096, 0).decode() or "{}")
+            except ValueError:
+                holder = {}
+            who = (
+                f"pid {holder.get('pid')} on {holder.get('host')} ({holder.get('command')}, "
+                f"since {holder.get('since')})"
+                if holder
+                else "another process"
+            )
+            raise ConfigError(
+                f"{str(directory)!r} is in use by {who}; wait for it to finish or give "
+                "another directory"
+            ) from None
+        info = {
+            "pid": os.getpid(),
+            "host": socket.gethostname(),
+            "command": what,
+            "since": time.strftime("%Y-%m-%d %H:%M:%S"),
+        }
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, json.dumps(info).encode(), 0)
+        yield
+    finally:
+        os.close(fd)  # releases the lock
+
+
 class Checkpoint:
     """The checkpoint directory of one tuning run.
 
@@ -104,8 +155,13 @@ class Checkpoint:
         return cls(directory, meta)
 
     @classmethod
-    def open(cls, directory: Path) -> tuple[Checkpoint, list[dict[str, Any]]]:
-        """An existing checkpoint and its recorded batches, for ``--resume``."""
+    def open(
+        cls, directory: Path, *, repair: bool = True
+    ) -> tuple[Checkpoint, list[dict[str, Any]]]:
+        """An existing checkpoint and its recorded batches, for ``--resume``.
+
+        With ``repair``, a torn last line (a crash mid-write) is also dropped from the file.
+        """
         _no_links(directory)
         try:
             meta = json.loads((directory / "run.json").read_text(encoding="utf-8"))
@@ -132,7 +188,7 @@ class Checkpoint:
                 if i == len(lines) - 1:  # torn by a crash mid-write: the batch in flight
                     break
                 raise ConfigError(f"--resume: {path} line {i + 1} is corrupt") from None
-        if text and not text.endswith("\n"):
+        if repair and text and not text.endswith("\n"):
             # keep the file consistent with what we replay: drop the torn tail
             write_atomic(path, "".join(json.dumps(b) + "\n" for b in batches))
         return cls(directory, meta), batches

@@ -14,6 +14,7 @@ far: it is written to the run's directory, and `RunInterrupted` carries it to th
 
 from __future__ import annotations
 
+import contextlib
 import json
 import signal
 import time
@@ -22,7 +23,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from tuning.checkpoint import Checkpoint, append_line, replay_batches, write_atomic
+from tuning.checkpoint import Checkpoint, append_line, locked, replay_batches, write_atomic
 from tuning.config import Config, build
 from tuning.errors import ConfigError
 from tuning.problem import Problem, WorkerError
@@ -137,8 +138,11 @@ def start(
     WorkerError
         When a worker process died twice on one batch (the checkpoint stays intact).
     """
-    ckpt = Checkpoint.start(out, meta) if out is not None else None
-    return _run(cfg, meta, ckpt, [], n_jobs, progress, handle_sigterm, out or interrupted_to)
+    if out is None:
+        return _run(cfg, meta, None, [], n_jobs, progress, handle_sigterm, interrupted_to)
+    with locked(out):
+        ckpt = Checkpoint.start(out, meta)
+        return _run(cfg, meta, ckpt, [], n_jobs, progress, handle_sigterm, out)
 
 
 def finished(directory: Path) -> Result | None:
@@ -150,9 +154,14 @@ def finished(directory: Path) -> Result | None:
     return None if result.interrupted else result
 
 
-def load_run(directory: Path) -> tuple[Config, Checkpoint, list[dict[str, Any]]]:
-    """The config, checkpoint and recorded batches of the run in ``directory``."""
-    ckpt, batches = Checkpoint.open(Path(directory))
+def load_run(
+    directory: Path, *, repair: bool = True
+) -> tuple[Config, Checkpoint, list[dict[str, Any]]]:
+    """The config, checkpoint and recorded batches of the run in ``directory``.
+
+    ``repair`` drops a torn last line of the history from the file (see `Checkpoint.open`).
+    """
+    ckpt, batches = Checkpoint.open(Path(directory), repair=repair)
     cfg = build(ckpt.meta["config"], ckpt.meta.get("source", str(directory)))
     return cfg, ckpt, batches
 
@@ -169,19 +178,33 @@ def resume(
     A finished run is not run again: its result is returned as recorded, nothing written.
     """
     directory = Path(directory)
-    cfg, ckpt, batches = load_run(directory)
-    done = finished(directory)
+    done = _finished_as_recorded(directory)
     if done is not None:
-        meta = ckpt.meta
-        if (done.tuner, done.seed, done.config_digest) != (meta["tuner"], meta["seed"], cfg.digest):
-            raise ConfigError(
-                f"--resume {str(directory)!r}: the finished result.json does not match run.json "
-                "(one of them was changed); start a new run"
-            )
-        return replace(done, loop=cfg.loop)
-    return _run(
-        cfg, ckpt.meta, ckpt, batches, n_jobs, progress, handle_sigterm, directory, resumed=True
-    )
+        return done
+    with locked(directory):
+        # read again, now that no other process writes it (one may have finished it meanwhile)
+        done = _finished_as_recorded(directory)
+        if done is not None:
+            return done
+        cfg, ckpt, batches = load_run(directory)
+        return _run(
+            cfg, ckpt.meta, ckpt, batches, n_jobs, progress, handle_sigterm, directory, resumed=True
+        )
+
+
+def _finished_as_recorded(directory: Path) -> Result | None:
+    """The finished run's result with its loop, checked against its run.json; nothing written."""
+    done = finished(directory)
+    if done is None:
+        return None
+    cfg, ckpt, _ = load_run(directory, repair=False)
+    meta = ckpt.meta
+    if (done.tuner, done.seed, done.config_digest) != (meta["tuner"], meta["seed"], cfg.digest):
+        raise ConfigError(
+            f"--resume {str(directory)!r}: the finished result.json does not match run.json "
+            "(one of them was changed); start a new run"
+        )
+    return replace(done, loop=cfg.loop)
 
 
 def _run(
@@ -326,65 +349,68 @@ def compare(
     jobs = n_jobs or spec.jobs or default_jobs()
     if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
         raise ConfigError(f"jobs must be an integer >= 1 (got {jobs!r})")
-    cells = plan_cells(tuners, seeds, scenarios, objectives)
-    log = out / "cells.jsonl" if out else None
-    done_records: dict[tuple, dict] = {}
-    if log is not None and log.is_symlink():
-        raise ConfigError(f"{log} is a symbolic link; a comparison writes regular files only")
-    if resume:
-        if log is None or not log.exists():
-            raise ConfigError(
-                "--resume needs the --out DIR of an earlier compare (DIR/cells.jsonl)"
-            )
-        for line in log.read_text(encoding="utf-8").splitlines():
-            try:
-                rec = json.loads(line)
-            except ValueError:
-                continue  # torn by a crash: that cell runs again
-            if rec.get("budget") == budget and rec.get("config_digest") == cfg.digest:
-                done_records[cell_key(rec)] = rec
-    elif log is not None:
-        write_atomic(log, "")
-    todo = [c for c in cells if cell_key(c) not in done_records]
-    finished_now: list[dict] = []
+    with locked(out, "tuning compare") if out is not None else contextlib.nullcontext():
+        cells = plan_cells(tuners, seeds, scenarios, objectives)
+        log = out / "cells.jsonl" if out else None
+        done_records: dict[tuple, dict] = {}
+        if log is not None and log.is_symlink():
+            raise ConfigError(f"{log} is a symbolic link; a comparison writes regular files only")
+        if resume:
+            if log is None or not log.exists():
+                raise ConfigError(
+                    "--resume needs the --out DIR of an earlier compare (DIR/cells.jsonl)"
+                )
+            for line in log.read_text(encoding="utf-8").splitlines():
+                try:
+                    rec = json.loads(line)
+                except ValueError:
+                    continue  # torn by a crash: that cell runs again
+                if rec.get("budget") == budget and rec.get("config_digest") == cfg.digest:
+                    done_records[cell_key(rec)] = rec
+        elif log is not None:
+            write_atomic(log, "")
+        todo = [c for c in cells if cell_key(c) not in done_records]
+        finished_now: list[dict] = []
 
-    def on_done(done: int, total: int, rec: dict) -> None:
-        finished_now.append(rec)
-        if log is not None:
-            append_line(log, json.dumps(dict(rec, budget=budget, config_digest=cfg.digest)) + "\n")
-        if on_progress is not None:
-            on_progress(done + len(done_records), len(cells))
+        def on_done(done: int, total: int, rec: dict) -> None:
+            finished_now.append(rec)
+            if log is not None:
+                append_line(
+                    log, json.dumps(dict(rec, budget=budget, config_digest=cfg.digest)) + "\n"
+                )
+            if on_progress is not None:
+                on_progress(done + len(done_records), len(cells))
 
-    previous = signal.signal(signal.SIGTERM, _on_sigterm) if handle_sigterm else None
-    try:
-        run_cells(cfg.data, todo, budget, jobs, on_done)
-    except (KeyboardInterrupt, SignalError) as exc:
-        code = exc.code if isinstance(exc, SignalError) else 130
-        target = out or interrupted_to
-        partial = list(done_records.values()) + finished_now
+        previous = signal.signal(signal.SIGTERM, _on_sigterm) if handle_sigterm else None
+        try:
+            run_cells(cfg.data, todo, budget, jobs, on_done)
+        except (KeyboardInterrupt, SignalError) as exc:
+            code = exc.code if isinstance(exc, SignalError) else 130
+            target = out or interrupted_to
+            partial = list(done_records.values()) + finished_now
+            doc = {
+                "budget": budget,
+                "seeds": seeds,
+                "interrupted": True,
+                "summary": summarise(partial) if partial else [],
+                "cells": partial,
+            }
+            path = None if target is None else target / "compare.json"
+            if path is not None:
+                write_atomic(path, json.dumps(doc, indent=1))
+            raise CompareInterrupted(doc, path, code, len(partial), len(cells)) from None
+        finally:
+            if previous is not None:
+                signal.signal(signal.SIGTERM, previous)
+        by_key = {**done_records, **{cell_key(r): r for r in finished_now}}
+        records = [by_key[cell_key(c)] for c in cells]
         doc = {
             "budget": budget,
             "seeds": seeds,
-            "interrupted": True,
-            "summary": summarise(partial) if partial else [],
-            "cells": partial,
+            "config_digest": cfg.digest,
+            "summary": summarise(records),
+            "cells": records,
         }
-        path = None if target is None else target / "compare.json"
-        if path is not None:
-            write_atomic(path, json.dumps(doc, indent=1))
-        raise CompareInterrupted(doc, path, code, len(partial), len(cells)) from None
-    finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
-    by_key = {**done_records, **{cell_key(r): r for r in finished_now}}
-    records = [by_key[cell_key(c)] for c in cells]
-    doc = {
-        "budget": budget,
-        "seeds": seeds,
-        "config_digest": cfg.digest,
-        "summary": summarise(records),
-        "cells": records,
-    }
-    if out is not None:
-        write_atomic(out / "compare.json", json.dumps(doc, indent=1))
-    return doc
+        if out is not None:
+            write_atomic(out / "compare.json", json.dumps(doc, indent=1))
+        return doc
