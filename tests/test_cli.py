@@ -135,3 +135,26 @@ def test_a_config_controller_that_fails_never_loses_the_tuning(tmp_path, capsys)
     assert "random on ise" in out and "tuned(random)" in out
     assert "controller 'IMC' not shown: IMC needs a stable plant" in err
     assert (tmp_path / "result.json").exists()
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["simulate", str(PAPER), "--plot", "/dev/null"],
+        [
+            "compare",
+            str(PAPER),
+            "--tuners",
+            "random",
+            "--seeds",
+            "1",
+            "--budget",
+            "8",
+            "--out",
+            "/dev/null",
+        ],
+    ],
+)
+def test_output_directory_that_is_a_file_is_one_line(args):
+    code, _, err = run(*args)
+    assert code == 2 and "is a file, not a directory" in err and len(err.splitlines()) == 1

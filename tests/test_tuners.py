@@ -272,6 +272,19 @@ def test_cli_rules_report_the_ultimate_point():
         (["--scenario", "A"], "open loop"),
         (["--objective", "plugins_for_tests:nan_cost"], "returned NaN"),
         (["--objective", "plugins_for_tests:exits"], "raised SystemExit(0)"),
+        # tuner options of the wrong type or range are refused before any evaluation
+        (["--tuner", "de", "--set", "tuners.de.strategy='bogus'"], "strategy must be one of"),
+        (["--tuner", "de", "--set", "tuners.de.mutation=5"], "mutation must be a number in"),
+        (["--tuner", "de", "--set", "tuners.de.tol='x'"], "tol must be a finite number"),
+        (["--tuner", "ga", "--set", "tuners.ga.tournament=100000000"], "tournament must be"),
+        (["--tuner", "ga", "--set", "tuners.ga.cxpb='a'"], "cxpb must be a finite number"),
+        (["--tuner", "bayes", "--set", "tuners.bayes.storage=3"], "storage must be a string"),
+        (
+            ["--set", "tuning.objective={name='overshoot-penalty', limit='x'}"],
+            "limit must be a finite number",
+        ),
+        (["--set", "tuning.objective={name='weighted', weights=[1]}"], "needs weights, a table"),
+        (["--out", "/dev/null"], "is a file, not a directory"),
     ],
 )
 def test_cli_tune_bad_input(extra, message):

@@ -28,6 +28,22 @@ from tuning.errors import ConfigError
 FORMAT = 1
 
 
+def ensure_dir(path: Path) -> Path:
+    """Make ``path`` a directory (with its parents); a one-line ConfigError if it cannot be.
+
+    A file or a device in its place, or a directory that may not be created, is bad input
+    (``--out /dev/null``), not a crash.
+    """
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise ConfigError(f"{str(path)!r} is a file, not a directory; give a directory")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"cannot create directory {str(path)!r}: {exc.strerror}") from None
+    return path
+
+
 def _umask() -> int:
     """The process's file-creation mask (read by setting it and setting it back)."""
     mask = os.umask(0o022)
@@ -41,8 +57,11 @@ def write_atomic(path: Path, text: str) -> None:
     The file gets the permissions of any file the user creates (0666 less the umask), not
     the 0600 of the temporary file it is renamed from.
     """
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}-", suffix=".tmp")
+    ensure_dir(path.parent)
+    try:
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}-", suffix=".tmp")
+    except OSError as exc:
+        raise ConfigError(f"cannot write {str(path)!r}: {exc.strerror}") from None
     try:
         os.fchmod(fd, 0o666 & ~_umask())
         with os.fdopen(fd, "w", encoding="utf-8") as f:
@@ -94,7 +113,7 @@ def locked(directory: Path, what: str = "tuning tune") -> Iterator[None]:
     An advisory lock (``flock``) on ``DIR/run.lock``, which names its holder; the system drops
     it when the holder ends, however it ends (``kill -9`` included), so it is never stale.
     """
-    directory.mkdir(parents=True, exist_ok=True)
+    ensure_dir(directory)
     path = directory / LOCK
     if path.is_symlink():
         raise ConfigError(f"{path} is a symbolic link; a run directory holds regular files only")
@@ -149,7 +168,7 @@ class Checkpoint:
     @classmethod
     def start(cls, directory: Path, meta: dict[str, Any]) -> Checkpoint:
         """Begin a new run in ``directory`` (replacing a previous run's checkpoint there)."""
-        directory.mkdir(parents=True, exist_ok=True)
+        ensure_dir(directory)
         write_atomic(directory / "run.json", json.dumps({"format": FORMAT, **meta}, indent=1))
         write_atomic(directory / "history.jsonl", "")
         return cls(directory, meta)

@@ -107,9 +107,10 @@ def weighted(weights: dict[str, float]) -> Objective:
         Criterion name (see `tuning.simulation.CRITERIA`) to weight (in the inverse unit of
         the criterion, so that every term is dimensionless or shares the objective's unit).
     """
-    if not weights:
+    if not isinstance(weights, dict) or not weights:
         raise ConfigError(
-            "objective weighted needs weights, e.g. weights = {ise = 1.0, max_force = 1e-9}"
+            "objective weighted needs weights, a table such as weights = {ise = 1.0, "
+            f"max_force = 1e-9}} (got {weights!r})"
         )
     for k, w in weights.items():
         if k not in CRITERIA:
@@ -143,10 +144,11 @@ def overshoot_penalty(base: str = "ise", limit: float = 20.0, weight: float = 1.
     weight : float
         Relative penalty per 100 percentage points above ``limit``.
     """
-    if base not in ("ise", "iae", "itse", "itae"):
+    if not isinstance(base, str) or base not in ("ise", "iae", "itse", "itae"):
         raise ConfigError(f"overshoot-penalty: base must be ise, iae, itse or itae (got {base!r})")
-    if not (np.isfinite(limit) and limit >= 0) or not (np.isfinite(weight) and weight >= 0):
-        raise ConfigError("overshoot-penalty: limit and weight must be finite numbers >= 0")
+    for key, v in (("limit", limit), ("weight", weight)):
+        if isinstance(v, bool) or not isinstance(v, int | float) or not (np.isfinite(v) and v >= 0):
+            raise ConfigError(f"overshoot-penalty: {key} must be a finite number >= 0 (got {v!r})")
 
     def fn(r: Response) -> Array:
         excess = np.maximum(np.nan_to_num(r["overshoot"], nan=0.0) - limit, 0.0) / 100.0

@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from tuning.checkpoint import ensure_dir
 from tuning.controllers import Gains
 from tuning.errors import ConfigError
 from tuning.problem import PENALTY
@@ -430,7 +431,7 @@ def plot_closed_loop(
     plt = pyplot()
 
     tmax = _check_tmax(tmax, scenario.horizon)
-    directory.mkdir(parents=True, exist_ok=True)
+    ensure_dir(directory)
     groups = [[n for n in g if n in results] for g in groups] or [list(results)]
     groups = [g for g in groups if g]
     ytitle, yname, utitle, uname, dname = _signal_names(units)
@@ -510,7 +511,7 @@ def plot_open_loop(
     plt = pyplot()
 
     tmax = _check_tmax(tmax, scenario.horizon)
-    directory.mkdir(parents=True, exist_ok=True)
+    ensure_dir(directory)
     _, yname, _, _, dname = _signal_names(units)
     t = resp.t
     zoom = None if tmax is not None else open_loop_zoom(resp)
@@ -752,7 +753,7 @@ def plot_convergence(
 
     from tuning.comparison import WITHIN, running_min
 
-    directory.mkdir(parents=True, exist_ok=True)
+    ensure_dir(directory)
     written = []
     keys = dict.fromkeys((r["scenario"], r["objective"]) for r in records)
     for sc, obj in keys:

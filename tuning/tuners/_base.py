@@ -5,7 +5,10 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import inspect
+import math
 import re
+import types
+import typing
 from collections.abc import Callable
 from typing import Any, ClassVar, Protocol, runtime_checkable
 
@@ -76,12 +79,21 @@ def register_tuner(name: str) -> Callable[[type], type]:
 
 
 def make_tuner(name: str, options: dict[str, Any] | None = None) -> Any:
-    """Instantiate the tuner ``name`` with ``options``; unknown options are a ConfigError."""
+    """Instantiate the tuner ``name`` with ``options``.
+
+    For a dataclass tuner, an unknown option or a value of the wrong type (against the
+    field's annotation) is a one-line ConfigError before the tuner sees it; the tuner's own
+    ``__post_init__`` then checks ranges.
+    """
     factory = TUNERS.get(name)
     options = dict(options or {})
     if dataclasses.is_dataclass(factory):
         valid = [f.name for f in dataclasses.fields(factory) if f.init]
-        for key in options:
+        try:
+            hints = typing.get_type_hints(factory)
+        except Exception:  # noqa: BLE001  (a plugin's unresolvable annotation: no type check)
+            hints = {}
+        for key, value in options.items():
             if key not in valid:
                 near = difflib.get_close_matches(key, valid, n=1)
                 hint = f"; did you mean {near[0]!r}?" if near else ""
@@ -89,10 +101,65 @@ def make_tuner(name: str, options: dict[str, Any] | None = None) -> Any:
                 raise ConfigError(
                     f"tuner {name!r} has no option {key!r}{hint} (options: {listing})"
                 )
+            if key in hints and not _fits(value, hints[key]):
+                raise ConfigError(
+                    f"{name}: option {key} must be {_describe(hints[key])} (got {value!r})"
+                )
     try:
         return factory(**options)
-    except TypeError as exc:
-        raise ConfigError(f"tuner {name!r}: bad options {options}: {exc}") from exc
+    except ConfigError:
+        raise
+    except (TypeError, ValueError) as exc:
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise ConfigError(f"tuner {name!r}: bad options {options}: {first}") from exc
+
+
+def _fits(value: Any, ann: Any) -> bool:
+    """Whether an option's value (as TOML gives it) fits a field annotation."""
+    origin = typing.get_origin(ann)
+    if origin in (typing.Union, types.UnionType):
+        return any(_fits(value, a) for a in typing.get_args(ann))
+    if origin is typing.Literal:
+        return value in typing.get_args(ann)
+    if origin is tuple:
+        args = typing.get_args(ann)
+        return (
+            isinstance(value, list | tuple)
+            and len(value) == len(args)
+            and all(_fits(v, a) for v, a in zip(value, args, strict=True))
+        )
+    if ann is type(None):
+        return value is None
+    if ann is bool:
+        return isinstance(value, bool)
+    if ann is int:
+        return isinstance(value, int) and not isinstance(value, bool)
+    if ann is float:
+        return (
+            isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+        )
+    if ann is str:
+        return isinstance(value, str)
+    return True  # an annotation this check does not know: the tuner decides
+
+
+def _describe(ann: Any) -> str:
+    """An annotation in words, for messages: ``float | tuple[float, float]`` → a number or ..."""
+    origin = typing.get_origin(ann)
+    if origin in (typing.Union, types.UnionType):
+        return " or ".join(_describe(a) for a in typing.get_args(ann))
+    if origin is typing.Literal:
+        return "one of " + ", ".join(repr(a) for a in typing.get_args(ann))
+    if origin is tuple:
+        return "[" + ", ".join(_describe(a) for a in typing.get_args(ann)) + "]"
+    words = {
+        type(None): "left out",
+        bool: "true or false",
+        int: "an integer",
+        float: "a finite number",
+        str: "a string",
+    }
+    return words.get(ann, getattr(ann, "__name__", str(ann)))
 
 
 @dataclasses.dataclass(frozen=True)

@@ -11,6 +11,22 @@ from tuning.controllers import Gains
 from tuning.errors import ConfigError
 from tuning.tuners._base import register_tuner
 
+#: SciPy's differential_evolution strategies
+STRATEGIES = (
+    "best1bin",
+    "best1exp",
+    "rand1bin",
+    "rand1exp",
+    "rand2bin",
+    "rand2exp",
+    "randtobest1bin",
+    "randtobest1exp",
+    "currenttobest1bin",
+    "currenttobest1exp",
+    "best2exp",
+    "best2bin",
+)
+
 
 @register_tuner("de")
 @dataclass(frozen=True)
@@ -42,6 +58,19 @@ class DifferentialEvolution:
             raise ConfigError(f"de: popsize must be an integer >= 2 (got {self.popsize!r})")
         if not 0 <= self.recombination <= 1:
             raise ConfigError(f"de: recombination must be in [0, 1] (got {self.recombination!r})")
+        if self.strategy not in STRATEGIES:
+            raise ConfigError(
+                f"de: strategy must be one of {', '.join(STRATEGIES)} (got {self.strategy!r})"
+            )
+        m = self.mutation
+        pair = isinstance(m, list | tuple)
+        if (pair and not (len(m) == 2 and 0 <= m[0] < m[1] < 2)) or (not pair and not 0 <= m < 2):
+            raise ConfigError(
+                "de: mutation must be a number in [0, 2) or a dithering range [low, high] with "
+                f"0 <= low < high < 2 (got {m!r})"
+            )
+        if not self.tol >= 0:
+            raise ConfigError(f"de: tol must be >= 0 (got {self.tol!r})")
 
     def tune(self, problem, rng: np.random.Generator) -> Gains:
         """Run SciPy's DE until the budget is spent (or it converges)."""

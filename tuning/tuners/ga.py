@@ -63,8 +63,11 @@ class GeneticAlgorithm:
             raise ConfigError(
                 f"ga: elite must be an integer in [0, population) (got {self.elite!r})"
             )
-        if not (isinstance(self.tournament, int) and self.tournament >= 1):
-            raise ConfigError(f"ga: tournament must be an integer >= 1 (got {self.tournament!r})")
+        if not (isinstance(self.tournament, int) and 1 <= self.tournament <= self.population):
+            raise ConfigError(
+                f"ga: tournament must be an integer in [1, population = {self.population}] "
+                f"(got {self.tournament!r})"
+            )
         if not self.eta > 0:
             raise ConfigError(f"ga: eta must be > 0 (got {self.eta!r})")
 
