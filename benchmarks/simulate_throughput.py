@@ -29,7 +29,7 @@ from tuning.scenario import Scenario
 from tuning.signals import constant
 from tuning.simulation import batches, discretise, simulate
 
-LOOP = Loop(QuarterCar().linear_plant())
+LOOP = Loop(QuarterCar().linear_plant(), 10.0, 30.0)
 SC1 = Scenario("1", 300.0, 0.01, setpoint=constant(0.05))
 
 

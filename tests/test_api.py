@@ -34,6 +34,7 @@ def example():
 def test_readme_example_runs_and_its_objects_agree_with_python_control(example):
     result, plant = example["result"], example["plant"]
     assert result.tuner == "de" and result.n_evals <= 1500 and np.isfinite(result.cost)
+    assert result.on_bound == []  # the widened box holds this optimum
     # the controller out: python-control's margin of the feedback part equals the margin of
     # the PID written out by hand from the gains (Kc (1 + 1/(τI s) + τD s/(τD/10 s + 1)))
     kc, ti, td = result.gains.as_row()
@@ -58,12 +59,20 @@ def test_step_scenario_rule_for_a_third_order_lag():
     # dt = 10^floor(log10(τ/20)) = 0.01 s, horizon = 60 τ = 34.64 s rounded up to 35 s
     sc = tuning.step_scenario(tuning.Loop(G3, None, None))
     assert sc == {"setpoint": 1.0, "horizon": 35.0, "dt": 0.01}
+    assert tuning.step_scenario(G3) == sc  # a plant alone: no lags
 
 
 def test_step_scenario_of_a_first_order_plant_uses_its_time_constant():
     # 1/(5s+1) never reaches -180°: τ = 5 s, dt = 0.1 s, horizon 300 s
     sc = tuning.step_scenario(tuning.Loop(ct.tf([1.0], [5.0, 1.0]), None, None))
     assert sc == {"setpoint": 1.0, "horizon": 300.0, "dt": 0.1}
+
+
+def test_the_default_box_flags_a_result_on_its_edge():
+    # for 1/(s+1)^3 the default Kc bound is Ku = 8 (closed form); the filtered PID's ISE
+    # optimum lies beyond it, and the result says so
+    r = tuning.tune(G3, tuner="de", budget=1500, seed=1, n_jobs=1)
+    assert r.on_bound == ["kc"] and r.gains.kc == pytest.approx(8.0, rel=1e-3)
 
 
 def test_tune_on_a_config_equals_the_cli(capsys):

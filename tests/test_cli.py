@@ -158,3 +158,14 @@ def test_a_config_controller_that_fails_never_loses_the_tuning(tmp_path, capsys)
 def test_output_directory_that_is_a_file_is_one_line(args):
     code, _, err = run(*args)
     assert code == 2 and "is a file, not a directory" in err and len(err.splitlines()) == 1
+
+
+def test_a_loop_without_actuator_needs_a_derivative_filter(tmp_path):
+    cfg = tmp_path / "tf.toml"
+    cfg.write_text(
+        '[plant]\nkind = "tf"\nnum = [1.0]\nden = [1.0, 3.0, 3.0, 1.0]\n'
+        '[actuator]\nkind = "none"\n[sensor]\nkind = "none"\n[scenarios.step]\nsetpoint = 1.0\n'
+    )
+    for tuner in ("de", "ga"):
+        code, _, err = run("tune", str(cfg), "--tuner", tuner, "--budget", "60")
+        assert code == 2 and "filter_n = 10" in err and len(err.splitlines()) == 1, err

@@ -128,5 +128,5 @@ def test_bad_plants_are_one_line_errors(sys, match):
 
 
 def test_loop_takes_a_python_control_plant():
-    loop = Loop(G3)
-    assert loop.plant.n_states == 3 and loop.tau_v == 10.0
+    loop = Loop(G3)  # no lags unless given
+    assert loop.plant.n_states == 3 and loop.tau_v is None and loop.tau_m is None

@@ -524,27 +524,30 @@ def test_ctrl_c_reaches_a_long_compiled_batch():
     import _thread
     import threading
 
+    import numpy as np
+
     from tuning import load
     from tuning.scenario import Scenario
     from tuning.signals import constant
+    from tuning.simulation import simulate
 
     cfg = load(PAPER)
-    spec = cfg.controller("P")
-    spec.simulate(cfg.loop, Scenario("warm", 1.0, 0.01, setpoint=constant(0.05)))  # compiled
-    long = Scenario("long", 1e5, 0.01, setpoint=constant(0.05))  # 1e7 steps: seconds of work
+    K = np.tile([[98500.0, np.inf, 0.0]], (16, 1))  # 16 P controllers: one 16-lane block
+    short = Scenario("warm", 1.0, 0.01, setpoint=constant(0.05))
+    simulate(cfg.loop, short, cfg.tuning.structure, K)  # compiled before the clock matters
+    long = Scenario("long", 1e5, 0.01, setpoint=constant(0.05))  # 1e7 steps × 16: seconds
 
     def interrupt_once_the_kernel_runs():
         t0 = time.time()
         while not any(t.name == "tuning-kernel" for t in threading.enumerate()):
-            if time.time() - t0 > 10:
+            if time.time() - t0 > 30:
                 break  # no kernel thread at all: interrupt anyway, the assertion below fails
-            time.sleep(0.01)
-        time.sleep(0.1)
+            time.sleep(0.005)
         _thread.interrupt_main()
 
     threading.Thread(target=interrupt_once_the_kernel_runs, daemon=True).start()
     with pytest.raises(KeyboardInterrupt):
-        spec.simulate(cfg.loop, long)
+        simulate(cfg.loop, long, cfg.tuning.structure, K)
     still_running = [t for t in threading.enumerate() if t.name == "tuning-kernel"]
     assert still_running, "the interrupt was only handled after the batch had finished"
 

@@ -20,7 +20,7 @@ GP = ct.tf(CAR.gp().num, CAR.gp().den)
 GD = ct.tf(CAR.gd().num, CAR.gd().den)
 GV = ct.tf([1], [10, 1])
 GM = ct.tf([1], [30, 1])
-LOOP = Loop(CAR.linear_plant())
+LOOP = Loop(CAR.linear_plant(), 10.0, 30.0)  # the paper's actuator and sensor
 SC1 = Scenario("1", 300.0, 0.01, setpoint=constant(0.05))
 
 PAPER_PIDS = {

@@ -308,3 +308,17 @@ def test_cli_list():
         "weighted",
     ):
         assert f"  {name} " in out
+
+
+def test_a_config_error_inside_a_library_stays_one_line(monkeypatch):
+    # SciPy's DE wraps what its vectorised callback raises in a RuntimeError; run_tuner
+    # unwraps it so that bad input found while scoring is still a ConfigError
+    import tuning.problem as problem_module
+
+    def bad(*args, **kwargs):
+        raise ConfigError("found while scoring")
+
+    problem = problem_from_config(load(PAPER), budget=60, jobs=1)
+    monkeypatch.setattr(problem_module, "simulate", bad)
+    with pytest.raises(ConfigError, match="found while scoring"):
+        run_tuner(make_tuner("de"), problem, 0)

@@ -38,8 +38,11 @@ def _round_up(x: float, digits: int = 2) -> float:
     return math.ceil(x / 10**e - 1e-9) * 10**e
 
 
-def step_scenario(loop: Loop) -> dict[str, Any]:
+def step_scenario(loop: Loop | Any) -> dict[str, Any]:
     """A unit set-point step for ``loop``, as a config table ``{setpoint, horizon, dt}``.
+
+    ``loop`` may also be a plant (a python-control system, a `LinearPlant`), taken without
+    actuator or sensor lag.
 
     The time scale is τ = Pu/(2π), from the ultimate period Pu of the loop's path (the period
     of the oscillation a loop tuned near its limit shows), or, for a path whose phase never
@@ -50,6 +53,8 @@ def step_scenario(loop: Loop) -> dict[str, Any]:
     """
     from tuning.tuners import ultimate_point
 
+    if not isinstance(loop, Loop):
+        loop = Loop(loop.linear_plant() if isinstance(loop, QuarterCar) else loop, None, None)
     try:
         _, pu = ultimate_point(loop)
         tau = pu / (2 * np.pi)
@@ -162,6 +167,7 @@ def tune(
     n_jobs: int | None = None,
     options: dict[str, Any] | None = None,
     out: str | Path | None = None,
+    bounds: Mapping[str, Any] | None = None,
     progress: bool = False,
     overrides: list[str] | None = None,
 ) -> Result:
@@ -192,6 +198,9 @@ def tune(
     out : path, optional
         A run directory: every batch is checkpointed there and ``result.json`` written;
         `resume` continues it.
+    bounds : dict, optional
+        The search box, as a config's ``[bounds]``: ``kc``, ``ti``, ``td`` as ``[low, high]``
+        and ``log_kc``; the others keep their defaults (from the loop's ultimate point).
     progress : bool
         Draw a progress bar on stderr (on a terminal only).
     overrides : list of str, optional
@@ -200,7 +209,8 @@ def tune(
     Returns
     -------
     Result
-        Gains, cost, counts, history; ``result.controller()`` and ``result.closed_loop()``
+        Gains, cost, counts, history, ``on_bound`` (the gains on an edge of the box);
+        ``result.controller()`` and ``result.closed_loop()``
         give python-control objects.
 
     Raises
@@ -213,6 +223,9 @@ def tune(
     from tuning import session
 
     cfg, scenario_name = config_for(system, scenario, overrides)
+    if bounds:
+        given = {k: list(v) if isinstance(v, tuple | list) else v for k, v in bounds.items()}
+        cfg = build(dict(cfg.data, bounds=dict(cfg.data.get("bounds", {}), **given)), cfg.source)
     meta = session.plan(
         cfg,
         tuner=tuner,

@@ -289,6 +289,12 @@ def _tune(args: argparse.Namespace) -> int:
     results = {tuned.name: (tuned.gains, tuned.simulate(cfg.loop, scenario))}
     if out is not None and not finished:
         print(f"wrote {out / 'result.json'}", file=sys.stderr)
+    if result.on_bound:
+        print(
+            f"tuning: warning: {', '.join(result.on_bound)} on the edge of the search box: the "
+            "optimum may lie beyond it; widen [bounds] in the config (docs/config.md)",
+            file=sys.stderr,
+        )
     if args.json:
         doc = {
             "tuner": result.tuner,
@@ -301,6 +307,7 @@ def _tune(args: argparse.Namespace) -> int:
             "penalties": result.penalties,
             "wall_time_s": result.wall_time_s,
             "seed": result.seed,
+            "on_bound": result.on_bound,
             "metrics": report.metrics(results[tuned.name][1]),
             **{k: v for k, v in result.info.items()},
         }
@@ -330,7 +337,8 @@ def _tune(args: argparse.Namespace) -> int:
     cost = report.sig(result.cost) + (f" {cost_unit}" if cost_unit else "")
     pen = ", ".join(f"{k}: {v}" for k, v in result.penalties.items()) or "none"
     print(
-        f"cost {cost} after {result.n_evals} evaluations in {result.wall_time_s:.2f} s "
+        f"cost {cost} after {result.n_evals} evaluation{'s' if result.n_evals != 1 else ''} "
+        f"in {result.wall_time_s:.2f} s "
         f"({rate:,.0f}/s){extra}\npenalised candidates: {result.n_penalised} ({pen})\n"
     )
     print(report.closed_loop_tables(scenario, results, units=cfg.units))

@@ -51,16 +51,16 @@ class Loop:
         A SISO continuous-time python-control system is converted with
         `tuning.interop.plant_from_control`.
     tau_v : float or None
-        Actuator time constant τv, s (``Gv = 1/(τv s + 1)``; the paper: 10); None for no
-        actuator lag.
+        Actuator time constant τv, s (``Gv = 1/(τv s + 1)``; the paper: 10); None (the
+        default) for no actuator lag.
     tau_m : float or None
-        Sensor time constant τm, s (``Gm = 1/(τm s + 1)``; the paper: 30); None for no sensor
-        lag (``ym = y``).
+        Sensor time constant τm, s (``Gm = 1/(τm s + 1)``; the paper: 30); None (the default)
+        for no sensor lag (``ym = y``).
     """
 
     plant: LinearPlant
-    tau_v: float | None = 10.0
-    tau_m: float | None = 30.0
+    tau_v: float | None = None
+    tau_m: float | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.plant, LinearPlant):

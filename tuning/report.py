@@ -69,8 +69,8 @@ def open_loop_metrics(resp: Response) -> dict[str, float | None]:
 
 
 def gains_json(gains: Gains | None) -> dict[str, Any]:
-    """Gains for JSON, or ``{}`` for a controller without PID gains (IMC)."""
-    return {} if gains is None else gains.to_dict()
+    """Gains for JSON; all None for a controller without PID gains (IMC)."""
+    return {"kc": None, "ti": None, "td": None} if gains is None else gains.to_dict()
 
 
 # ---- numbers, units and headings -------------------------------------------------------------

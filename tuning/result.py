@@ -62,6 +62,9 @@ class Result:
         SHA-256 of the config (after overrides).
     interrupted : bool
         True for the best-so-far result of a run stopped by a signal.
+    on_bound : list of str
+        The gains (``"kc"``, ``"ti"``, ``"td"``) on an edge of the search box: the optimum
+        may lie beyond it (`tuning.run.on_bound`).
     versions : dict
     loop : Loop or None
         The loop that was tuned (not written to ``result.json``; a result read back from a
@@ -83,6 +86,7 @@ class Result:
     penalties: dict[str, int] = field(default_factory=dict)
     config_digest: str = ""
     interrupted: bool = False
+    on_bound: list[str] = field(default_factory=list)
     versions: dict[str, str] = field(default_factory=package_versions, repr=False)
     loop: Loop | None = field(default=None, repr=False, compare=False)
 

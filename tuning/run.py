@@ -26,7 +26,15 @@ def run_tuner(
         raise ConfigError(f"seed must be an integer >= 0 (got {seed!r})")
     rng = np.random.default_rng(int(seed))
     t0 = time.perf_counter()
-    gains = tuner.tune(problem, rng)
+    try:
+        gains = tuner.tune(problem, rng)
+    except Exception as exc:
+        # a library that wraps what our callback raised (SciPy's DE turns it into a
+        # RuntimeError) must not turn bad input into a traceback
+        cause = _config_error_in(exc)
+        if cause is None:
+            raise
+        raise cause from None
     wall = time.perf_counter() - t0
     if not isinstance(gains, Gains):
         raise ConfigError(
@@ -46,6 +54,17 @@ def run_tuner(
     return result_from(problem, name, gains, c, wall, int(seed), config_digest)
 
 
+def _config_error_in(exc: BaseException) -> ConfigError | None:
+    """The ConfigError ``exc`` is, or was raised from (its chain of causes), if any."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, ConfigError):
+            return exc
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return None
+
+
 def result_from(
     problem: Problem,
     tuner: str,
@@ -59,6 +78,7 @@ def result_from(
     """A `Result` from the Problem's own counts and history."""
     K, costs, batch, pen = problem.history.arrays()
     return Result(
+        on_bound=on_bound(problem.bounds, gains),
         tuner=tuner,
         objective=problem.objective.name,
         scenario=problem.scenario.name,
@@ -85,6 +105,27 @@ def result_from(
         config_digest=config_digest,
         interrupted=interrupted,
     )
+
+
+#: how near a bound, as a fraction of the (log-)range, counts as on it
+ON_BOUND = 1e-3
+
+
+def on_bound(bounds: Bounds, gains: Gains) -> list[str]:
+    """The gains that sit on an edge of the search box (the optimum may lie beyond it).
+
+    Within `ON_BOUND` of the range of the bound, in the tuners' unit cube (log scale for Kc
+    when the search is). ``td = 0`` is not counted: a derivative time cannot go below it.
+    """
+    U = bounds.to_unit(gains.as_row()[None])[0]
+    out = []
+    for i, key in enumerate(("kc", "ti", "td")):
+        u = U[i]
+        if not np.isfinite(u) or (key == "td" and bounds.td[0] == 0.0 and u <= ON_BOUND):
+            continue
+        if u <= ON_BOUND or u >= 1.0 - ON_BOUND:
+            out.append(key)
+    return out
 
 
 def default_jobs() -> int:
@@ -130,6 +171,11 @@ def problem_from_config(
 ) -> Problem:
     """The Problem described by a config's ``[tuning]`` and ``[bounds]``, with overrides."""
     spec = cfg.tuning
+    if cfg.loop.tau_v is None and spec.structure.filter_n is None:
+        raise ConfigError(
+            "the loop has no actuator lag, so the tuned PID's ideal derivative cannot be "
+            "realised; give it a derivative filter: [tuning] filter_n = 10 (or an actuator)"
+        )
     return Problem(
         cfg.loop,
         cfg.scenario(scenario or cfg.default_scenario(closed_loop=True)),

@@ -27,7 +27,7 @@ from tuning.signals import constant
 
 def small_problem(budget: int, n_jobs: int = 1) -> Problem:
     """The paper's loop on a 30 s step of 0.05 m (dt = 0.01 s), ISE, default bounds."""
-    loop = Loop(QuarterCar().linear_plant())
+    loop = Loop(QuarterCar().linear_plant(), 10.0, 30.0)
     scenario = Scenario("check", 30.0, 0.01, setpoint=constant(0.05))
     # min_chunk = 8: batches are really split over the workers when n_jobs = 2
     return Problem(

@@ -36,8 +36,10 @@ class GeneticAlgorithm:
     ----------
     population : int
         Individuals per generation (one `evaluate` call each).
-    cxpb, mutpb : float
-        Probabilities of crossover (per pair) and mutation (per individual).
+    cxpb : float
+        Probability of crossover, per pair of parents.
+    mutpb : float
+        Probability of mutation, per individual.
     eta : float
         Crowding degree of SBX crossover and polynomial mutation (higher: children nearer
         their parents).
