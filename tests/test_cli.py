@@ -169,3 +169,26 @@ def test_a_loop_without_actuator_needs_a_derivative_filter(tmp_path):
     for tuner in ("de", "ga"):
         code, _, err = run("tune", str(cfg), "--tuner", tuner, "--budget", "60")
         assert code == 2 and "filter_n = 10" in err and len(err.splitlines()) == 1, err
+
+
+@pytest.mark.parametrize(
+    "args,message",
+    [
+        (["simulate", "/dev/zero"], "is not a regular file"),  # once read 24 GB
+        (["tune", str(PAPER), "--budget", "8", "--jobs", "0"], "--jobs must be an integer >= 1"),
+        (["compare", str(PAPER), "--seeds", "1000000000"], "seeds must be an integer in"),
+        (["tune", "--resume", "/nonexistent-run", "--seed", "99"], "got --seed"),
+    ],
+)
+def test_resources_and_ignored_flags_are_refused_in_one_line(args, message):
+    code, _, err = run(*args)
+    assert code == 2 and message in err and len(err.splitlines()) == 1, err
+
+
+def test_a_fifo_as_config_does_not_hang(tmp_path):
+    import os
+
+    fifo = tmp_path / "config.toml"
+    os.mkfifo(fifo)
+    code, _, err = run("simulate", str(fifo))  # run() has a timeout: a hang fails the test
+    assert code == 2 and "is not a regular file" in err

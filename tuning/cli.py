@@ -218,9 +218,24 @@ def _tune(args: argparse.Namespace) -> int:
 
     flags = dict(progress=True, handle_sigterm=True, n_jobs=args.jobs)
     if args.resume:
-        if args.config or args.tuner or args.objective or args.scenario or args.budget or args.set:
+        given = [
+            flag
+            for flag, value in (
+                ("CONFIG", args.config),
+                ("--tuner", args.tuner),
+                ("--objective", args.objective),
+                ("--scenario", args.scenario),
+                ("--budget", args.budget),
+                ("--seed", args.seed),
+                ("--set", args.set or None),
+                ("--out", args.out),
+            )
+            if value is not None
+        ]
+        if given:
             raise ConfigError(
-                "--resume DIR takes the run from DIR/run.json; give no config or tuning flags"
+                f"--resume DIR takes the run from DIR/run.json; give no config or tuning flags "
+                f"(got {', '.join(given)}; only --jobs, --json and --backend apply)"
             )
         cfg, ckpt, _ = session.load_run(args.resume)
         tuner = ckpt.meta["tuner"]
@@ -442,6 +457,24 @@ def _list(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cap_jobs(args: argparse.Namespace) -> None:
+    """``--jobs`` on this machine: at least 1, at most its cores (more only slows it down)."""
+    import os
+
+    if args.jobs is None:
+        return
+    if args.jobs < 1:
+        raise ConfigError(f"--jobs must be an integer >= 1 (got {args.jobs})")
+    cores = os.cpu_count() or 1
+    if args.backend == "loky" and args.jobs > cores:
+        print(
+            f"tuning: warning: --jobs {args.jobs} is more than this machine's {cores} cores; "
+            f"using {cores}",
+            file=sys.stderr,
+        )
+        args.jobs = cores
+
+
 def _one_line_warning(message, category, filename, lineno, file=None, line=None) -> None:
     """Warnings as one line on stderr (the full form with --debug)."""
     print(f"tuning: warning: {message}", file=sys.stderr)
@@ -468,6 +501,7 @@ def main(argv: list[str] | None = None) -> int:
             with use_backend(args.backend, args.scheduler) as threads:
                 if threads and not args.jobs:
                     args.jobs = threads
+                _cap_jobs(args)
                 return commands[args.command](args)
         return commands[args.command](args)
     except ConfigError as exc:

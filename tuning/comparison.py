@@ -22,6 +22,7 @@ from tuning.tuners import make_tuner
 
 #: tuners whose result does not depend on the seed: one cell is enough
 DETERMINISTIC = ("ziegler-nichols", "tyreus-luyben")
+MAX_SEEDS = 10_000  # a comparison plans every cell up front: refuse absurd counts
 WITHIN = 0.01  # "within 1 % of the best cost found by any tuner"
 
 
@@ -44,8 +45,8 @@ def plan(
     tuners: Iterable[str], seeds: int, scenarios: Iterable[str], objectives: Iterable[str]
 ) -> list[Cell]:
     """The cells of a comparison; a deterministic rule gets one seed."""
-    if isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 1:
-        raise ConfigError(f"seeds must be an integer >= 1 (got {seeds!r})")
+    if isinstance(seeds, bool) or not isinstance(seeds, int) or not 1 <= seeds <= MAX_SEEDS:
+        raise ConfigError(f"seeds must be an integer in [1, {MAX_SEEDS}] (got {seeds!r})")
     cells = []
     for sc in scenarios:
         for obj in objectives:

@@ -19,6 +19,7 @@ from typing import Any
 from tuning import schema
 from tuning.controllers import IMC, PID, Gains
 from tuning.errors import ConfigError
+from tuning.files import read_text
 from tuning.loop import Loop
 from tuning.plant import LinearPlant, QuarterCar, plant_from_ss, plant_from_tf
 from tuning.scenario import Scenario
@@ -314,11 +315,15 @@ def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any
     return data
 
 
+#: largest config file read, bytes (the paper's is 4 kB; an ss plant of 300 states ~2 MB)
+MAX_CONFIG = 16 << 20
+
+
 def load(path: str | Path, overrides: list[str] | None = None) -> Config:
     """Read a TOML config, apply ``--set`` overrides, validate and build it."""
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
+        text = read_text(p, "config file", MAX_CONFIG)
     except FileNotFoundError as exc:
         raise ConfigError(f"config file {str(p)!r} not found (try configs/paper.toml)") from exc
     except (OSError, UnicodeDecodeError) as exc:

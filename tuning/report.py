@@ -15,9 +15,9 @@ from typing import Any
 
 import numpy as np
 
-from tuning.checkpoint import ensure_dir
 from tuning.controllers import Gains
 from tuning.errors import ConfigError
+from tuning.files import ensure_dir
 from tuning.problem import PENALTY
 from tuning.scenario import Scenario
 from tuning.simulation import CRITERIA, Response

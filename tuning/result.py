@@ -10,9 +10,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from tuning.checkpoint import write_atomic
 from tuning.controllers import PID, Gains
 from tuning.errors import ConfigError
+from tuning.files import read_text, write_atomic
 
 if TYPE_CHECKING:
     import control as ct
@@ -112,7 +112,7 @@ class Result:
         if p.is_dir():
             p = p / "result.json"
         try:
-            d = json.loads(p.read_text(encoding="utf-8"))
+            d = json.loads(read_text(p, "result file"))
             g = d["gains"]
             known = {f.name for f in fields(cls)} - {"loop", "gains", "cost"}
             kwargs = {k: v for k, v in d.items() if k in known}

@@ -183,5 +183,5 @@ def problem_from_config(
         bounds_for(cfg.loop, spec.bounds),
         budget if budget is not None else spec.budget,
         structure=spec.structure,
-        n_jobs=jobs or spec.jobs or default_jobs(),
+        n_jobs=jobs if jobs is not None else (spec.jobs or default_jobs()),
     )

@@ -23,9 +23,10 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from tuning.checkpoint import Checkpoint, append_line, locked, replay_batches, write_atomic
+from tuning.checkpoint import Checkpoint, replay_batches
 from tuning.config import Config, build
 from tuning.errors import ConfigError
+from tuning.files import append_line, locked, read_text, write_atomic
 from tuning.problem import Problem, WorkerError
 from tuning.result import Result
 from tuning.run import problem_from_config, result_from, run_tuner
@@ -346,7 +347,7 @@ def compare(
     budget = budget if budget is not None else spec.budget
     if isinstance(budget, bool) or not isinstance(budget, int) or budget < 1:
         raise ConfigError(f"budget must be an integer >= 1 (got {budget!r})")
-    jobs = n_jobs or spec.jobs or default_jobs()
+    jobs = n_jobs if n_jobs is not None else (spec.jobs or default_jobs())
     if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
         raise ConfigError(f"jobs must be an integer >= 1 (got {jobs!r})")
     with locked(out, "tuning compare") if out is not None else contextlib.nullcontext():
@@ -360,7 +361,7 @@ def compare(
                 raise ConfigError(
                     "--resume needs the --out DIR of an earlier compare (DIR/cells.jsonl)"
                 )
-            for line in log.read_text(encoding="utf-8").splitlines():
+            for line in read_text(log, "comparison log").splitlines():
                 try:
                     rec = json.loads(line)
                 except ValueError:
