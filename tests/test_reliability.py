@@ -174,13 +174,69 @@ def test_resume_of_a_changed_run_is_refused(tmp_path):
     meta = json.loads((tmp_path / "run.json").read_text())
     meta["seed"] = 6  # another seed draws other candidates than the history holds
     (tmp_path / "run.json").write_text(json.dumps(meta))
-    # finished: the record no longer matches its run.json
+    # finished or not, the history no longer follows from the changed run.json
     r = run_cli("tune", "--resume", str(tmp_path), timeout=300)
-    assert r.returncode == 2 and "does not match" in r.stderr, r.stderr
-    # unfinished (killed before result.json): replay finds other candidates than recorded
+    assert r.returncode == 2 and "line 1 does not follow from run.json" in r.stderr, r.stderr
+    # unfinished (killed before result.json): the history no longer follows from run.json
     (tmp_path / "result.json").unlink()
     r = run_cli("tune", "--resume", str(tmp_path), timeout=300)
-    assert r.returncode == 2 and "left its checkpoint at batch 0" in r.stderr
+    assert r.returncode == 2 and "line 1 does not follow from run.json" in r.stderr, r.stderr
+
+
+def _unfinished_run(tmp_path):
+    """A finished random run made unfinished (result.json gone), and its history lines."""
+    r = run_cli(
+        "tune",
+        str(PAPER),
+        "--tuner",
+        "random",
+        "--budget",
+        "48",
+        "--set",
+        "tuners.random.batch=16",
+        *COMMON,
+        "--out",
+        str(tmp_path),
+        timeout=300,
+    )
+    assert r.returncode == 0, r.stderr
+    (tmp_path / "result.json").unlink()
+    return (tmp_path / "history.jsonl").read_text().splitlines(keepends=True)
+
+
+@pytest.mark.parametrize(
+    "edit,message",
+    [
+        # a changed cost in the last batch: replay would accept it, the chain does not
+        (lambda rec: rec["cost"].__setitem__(0, 1e-9), "line 3 does not follow"),
+        (lambda rec: rec.pop("reason"), "reason must be a list"),
+        (lambda rec: rec.__setitem__("K", [[1.0, 2.0]]), "rows of three numbers"),
+        (lambda rec: rec.__setitem__("cost", "cheap"), "cost must be a list"),
+    ],
+)
+def test_an_edited_history_is_refused_with_its_line(tmp_path, edit, message):
+    lines = _unfinished_run(tmp_path)
+    rec = json.loads(lines[2])
+    edit(rec)
+    lines[2] = json.dumps(rec) + "\n"
+    (tmp_path / "history.jsonl").write_text("".join(lines))
+    r = run_cli("tune", "--resume", str(tmp_path), timeout=300)
+    assert r.returncode == 2 and message in r.stderr and "Traceback" not in r.stderr, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize(
+    "key,value", [("budget", "4000"), ("seed", None), ("config", []), ("tuner", 3)]
+)
+def test_run_json_of_the_wrong_shape_is_refused_before_any_evaluation(tmp_path, key, value):
+    _unfinished_run(tmp_path)
+    meta = json.loads((tmp_path / "run.json").read_text())
+    meta[key] = value
+    (tmp_path / "run.json").write_text(json.dumps(meta))
+    before = (tmp_path / "history.jsonl").read_bytes()
+    r = run_cli("tune", "--resume", str(tmp_path), timeout=300)
+    assert r.returncode == 2 and f"run.json's {key!r} must be" in r.stderr, r.stderr
+    assert (tmp_path / "history.jsonl").read_bytes() == before
 
 
 def test_resume_of_a_finished_run_leaves_its_record_untouched(tmp_path):
@@ -608,3 +664,15 @@ def test_a_second_run_on_a_busy_directory_is_refused(tmp_path):
         timeout=120,
     )
     assert r.returncode == 0, r.stderr
+
+
+def test_a_finished_result_that_no_longer_matches_is_refused(tmp_path):
+    lines = _unfinished_run(tmp_path)
+    assert lines
+    r = run_cli("tune", "--resume", str(tmp_path), "--json", timeout=300)  # finish it again
+    assert r.returncode == 0, r.stderr
+    result = json.loads((tmp_path / "result.json").read_text())
+    result["seed"] = 99
+    (tmp_path / "result.json").write_text(json.dumps(result))
+    r = run_cli("tune", "--resume", str(tmp_path), timeout=300)
+    assert r.returncode == 2 and "does not match run.json" in r.stderr, r.stderr

@@ -6,10 +6,18 @@ its costs, so a crash or a ``kill -9`` loses at most the batch in flight; a torn
 ignored on reading. A resumed run replays the tuner from its seed, answering its first
 batches from the history instead of simulating them: for a deterministic tuner the resumed
 run then ends exactly where an uninterrupted one would.
+
+Each history line carries ``chain``, the SHA-256 of the previous line's chain and its own
+content, the first one starting from the digest of ``run.json``: a line that was changed,
+dropped or moved, or a history that belongs to another run, is refused on ``--resume`` with
+the line number. This finds corruption and edits; it is not a signature (whoever edits a
+line can recompute the chain), and it need not be: resuming only replays numbers, it never
+runs or unpickles anything from the directory.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 from pathlib import Path
 from typing import Any
@@ -19,7 +27,78 @@ import numpy as np
 from tuning.errors import ConfigError
 from tuning.files import append_line, ensure_dir, read_text, write_atomic
 
-FORMAT = 1
+FORMAT = 2  # 2: every history line carries the digest chain
+
+#: what run.json must hold, and of which type (a run directory may have been edited)
+META = {
+    "config": dict,
+    "source": str,
+    "tuner": str,
+    "options": dict,
+    "objective": (str, dict),
+    "scenario": str,
+    "budget": int,
+    "seed": int,
+}
+
+
+def _digest(prev: str, record: dict[str, Any]) -> str:
+    """The chain value after ``record``: SHA-256 of the previous value and the record."""
+    body = json.dumps({k: v for k, v in record.items() if k != "chain"}, sort_keys=True)
+    return hashlib.sha256((prev + body).encode()).hexdigest()
+
+
+def _origin(meta: dict[str, Any]) -> str:
+    """The chain's first value: the digest of what the run is (run.json)."""
+    return hashlib.sha256(json.dumps(meta, sort_keys=True, default=str).encode()).hexdigest()
+
+
+def _check_meta(meta: Any, where: str) -> None:
+    if not isinstance(meta, dict):
+        raise ConfigError(f"{where}: run.json must hold a JSON object (got {type(meta).__name__})")
+    for key, kind in META.items():
+        value = meta.get(key)
+        if value is None or isinstance(value, bool) or not isinstance(value, kind):
+            names = (
+                kind.__name__ if isinstance(kind, type) else " or ".join(k.__name__ for k in kind)
+            )
+            raise ConfigError(
+                f"{where}: run.json's {key!r} must be a {names} (got {value!r:.60}); it was "
+                "edited or is not a tuning run"
+            )
+
+
+def _check_batch(rec: Any, where: str) -> None:
+    """One history line must be a batch as `Checkpoint.append` writes it."""
+
+    def bad(what: str) -> ConfigError:
+        return ConfigError(f"{where}: {what}; the history was edited or is corrupt")
+
+    if not isinstance(rec, dict):
+        raise bad("not a JSON object")
+    K, cost, pen, why = rec.get("K"), rec.get("cost"), rec.get("penalised"), rec.get("reason")
+    if not isinstance(K, list) or not K:
+        raise bad("K must be a non-empty list of [kc, ti, td]")
+    n = len(K)
+    number = (int, float)
+    for row in K:
+        if not (
+            isinstance(row, list)
+            and len(row) == 3
+            and all(isinstance(x, number) and not isinstance(x, bool) for x in row)
+        ):
+            raise bad("K must be rows of three numbers [kc, ti, td]")
+    for key, value, ok in (
+        ("cost", cost, lambda x: isinstance(x, number) and not isinstance(x, bool)),
+        ("penalised", pen, lambda x: isinstance(x, bool)),
+        ("reason", why, lambda x: isinstance(x, str)),
+    ):
+        if not (isinstance(value, list) and len(value) == n and all(ok(x) for x in value)):
+            raise bad(f"{key} must be a list of {n} entries of the right type")
+    if not isinstance(rec.get("time"), number) or isinstance(rec.get("time"), bool):
+        raise bad("time must be a number")
+    if not isinstance(rec.get("chain"), str):
+        raise bad("the line has no digest chain")
 
 
 def _no_links(directory: Path) -> None:
@@ -43,10 +122,11 @@ class Checkpoint:
         budget, seed, jobs.
     """
 
-    def __init__(self, directory: Path, meta: dict[str, Any]) -> None:
+    def __init__(self, directory: Path, meta: dict[str, Any], chain: str | None = None) -> None:
         self.directory = directory
         self.meta = meta
         self.history = directory / "history.jsonl"
+        self.chain = chain if chain is not None else _origin(meta)
 
     @classmethod
     def start(cls, directory: Path, meta: dict[str, Any]) -> Checkpoint:
@@ -75,8 +155,13 @@ class Checkpoint:
             raise ConfigError(
                 f"--resume {str(directory)!r}: run.json is unreadable: {exc}"
             ) from exc
-        if meta.pop("format", None) != FORMAT:
-            raise ConfigError(f"--resume {str(directory)!r}: run.json is of another format")
+        where = f"--resume {str(directory)!r}"
+        if not isinstance(meta, dict) or meta.pop("format", None) != FORMAT:
+            raise ConfigError(
+                f"{where}: run.json is of another format (not a run of this version of tuning)"
+            )
+        _check_meta(meta, where)
+        chain = _origin(meta)
         batches = []
         path = directory / "history.jsonl"
         text = read_text(path, "history file") if path.exists() else ""
@@ -85,15 +170,24 @@ class Checkpoint:
             if not line:
                 continue
             try:
-                batches.append(json.loads(line))
+                rec = json.loads(line)
             except ValueError:
                 if i == len(lines) - 1:  # torn by a crash mid-write: the batch in flight
                     break
                 raise ConfigError(f"--resume: {path} line {i + 1} is corrupt") from None
+            _check_batch(rec, f"--resume: {path} line {i + 1}")
+            chain = _digest(chain, rec)
+            if rec["chain"] != chain:
+                raise ConfigError(
+                    f"--resume: {path} line {i + 1} does not follow from run.json and the lines "
+                    "before it (its digest chain breaks there: the run or its history was "
+                    "changed); start a new run"
+                )
+            batches.append(rec)
         if repair and text and not text.endswith("\n"):
             # keep the file consistent with what we replay: drop the torn tail
             write_atomic(path, "".join(json.dumps(b) + "\n" for b in batches))
-        return cls(directory, meta), batches
+        return cls(directory, meta, chain), batches
 
     def append(self, problem) -> None:
         """Listener of a `Problem`: append its last batch (skipped while replaying)."""
@@ -107,6 +201,7 @@ class Checkpoint:
             "reason": h.reason[-1],
             "time": float(h.time[-1][0]) if len(h.time[-1]) else 0.0,
         }
+        self.chain = rec["chain"] = _digest(self.chain, rec)
         append_line(self.history, json.dumps(rec) + "\n")
 
 

@@ -188,7 +188,37 @@ def build(data: dict[str, Any], source: str = "<memory>") -> Config:
                 raise ConfigError(
                     f"plots.groups names unknown controller {n!r}{schema.hint(n, controllers)}"
                 )
+    _check_resolvable(loop, scenarios)
     return Config(data, loop, controllers, scenarios, groups, source, _tuning(v, data), _units(v))
+
+
+#: fastest mode a step may hold: |λ|·dt above this and the zero-order hold of the loop
+#: (its matrix exponential, by scaling and squaring) loses digits; 1e-12 s at dt = 0.01 s
+#: already moved ISE in the fourth digit, and 1e-20 s made the loop look unstable
+MAX_STIFFNESS = 1e6
+
+
+def _check_resolvable(loop: Loop, scenarios: dict[str, Any]) -> None:
+    """Refuse a lag or plant mode far faster than a scenario's step can resolve."""
+    import numpy as np
+
+    if not scenarios:
+        return
+    dt = min(sc.dt for sc in scenarios.values())
+    parts = [("actuator.tau", loop.tau_v), ("sensor.tau", loop.tau_m)]
+    for key, tau in parts:
+        if tau is not None and dt / tau > MAX_STIFFNESS:
+            raise ConfigError(
+                f"{key} = {tau:g} s is more than {MAX_STIFFNESS:g} times shorter than the step "
+                f"dt = {dt:g} s: the simulation cannot resolve it (it acts as no lag); use "
+                f'kind = "none" or a smaller dt'
+            )
+    fastest = float(np.max(np.abs(loop.plant.poles()), initial=0.0))
+    if fastest * dt > MAX_STIFFNESS:
+        raise ConfigError(
+            f"the plant has a mode at {fastest:.3g} rad/s, more than {MAX_STIFFNESS:g} times "
+            f"faster than the step dt = {dt:g} s can resolve; use a smaller dt or a reduced model"
+        )
 
 
 def _plant(v: dict[str, Any]) -> LinearPlant:
