@@ -94,6 +94,7 @@ BAD = [
     (["--set", "actuator.tau=0"], "actuator.tau must be a finite number > 0"),
     (["--set", "sensor.tau=-30"], "sensor.tau must be a finite number > 0"),
     (["--set", "simulation.dt=0"], "simulation.dt must be a finite number > 0"),
+    (["--set", "actuator.tau=1e-12"], "the simulation cannot resolve it"),
     (["--set", "simulation.dt=400"], "horizon must be larger than dt"),
     (["--set", "plant.ks='stiff'"], "plant.ks must be a finite number > 0 (got 'stiff')"),
     (["--scenario", "3"], "unknown scenario '3'"),

@@ -322,3 +322,34 @@ def test_a_config_error_inside_a_library_stays_one_line(monkeypatch):
     monkeypatch.setattr(problem_module, "simulate", bad)
     with pytest.raises(ConfigError, match="found while scoring"):
         run_tuner(make_tuner("de"), problem, 0)
+
+
+def test_trajectory_objectives_are_scored_in_bounded_chunks(monkeypatch):
+    # an objective reading y and u at a batch of 64 on a 30,001-sample scenario would hold
+    # 64 · 30,001 · 16 B = 31 MB; with the limit at 4 MB it is scored 8 candidates at a time,
+    # to the same costs
+    import tuning.problem as problem_module
+    from tuning.objectives import Objective
+
+    seen = []
+
+    def peak_y(resp):
+        seen.append(resp.size)
+        return np.nanmax(np.abs(resp.y), axis=1)
+
+    obj = Objective("peak", peak_y, trajectories=True)
+    cfg = load(PAPER)
+    K = Bounds.from_ultimate(1.971e7, 2.85).from_unit(np.random.default_rng(0).random((64, 3)))
+
+    def costs(limit):
+        monkeypatch.setattr(problem_module, "TRAJECTORY_BYTES", limit)
+        p = Problem(cfg.loop, cfg.scenario("1"), obj, Bounds.from_ultimate(1.971e7, 2.85), 64)
+        return p.evaluate(K)
+
+    whole = costs(1 << 40)
+    seen.clear()
+    chunked = costs(4 << 20)
+    assert max(seen) == (4 << 20) // (16 * 30001) and sum(seen) == 64
+    # the same candidates, the same arithmetic per candidate (one BLAS thread, block widths
+    # that do not change a lane's operations): equal to rounding of the kernel's block width
+    np.testing.assert_allclose(chunked, whole, rtol=1e-12)

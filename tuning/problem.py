@@ -29,6 +29,9 @@ Array = NDArray[np.float64]
 #: the finite cost given to an unstable or non-finite candidate
 PENALTY = 1e10
 
+#: most bytes of trajectories held at once for an objective that reads them (y and u)
+TRAJECTORY_BYTES = 256 << 20
+
 
 def _is_worker_death(exc: BaseException) -> bool:
     """True for the exceptions that mean a worker process died (loky's, and Dask's)."""
@@ -259,7 +262,7 @@ class Problem:
                     "start a new run"
                 )
         else:
-            c, why = self._costs(self._simulate(Kb), Kb)
+            c, why = self._score(Kb)
             bad = np.array([bool(w) for w in why])
             c = np.where(bad, PENALTY, np.minimum(c, PENALTY))
         costs[:n] = c
@@ -278,6 +281,25 @@ class Problem:
         for listener in self.listeners:
             listener(self)
         return costs
+
+    def _score(self, K: Array) -> tuple[Array, list[str]]:
+        """Simulate and score a batch, in chunks when its trajectories would not fit.
+
+        An objective that reads trajectories makes the simulator keep ``y`` and ``u`` for
+        every candidate (16 bytes a sample each): a batch is then scored in chunks of at most
+        `TRAJECTORY_BYTES`, so that memory stays bounded whatever the batch size. Costs are
+        per candidate, so chunks change nothing else.
+        """
+        if not self.objective.trajectories:
+            return self._costs(self._simulate(K), K)
+        per_candidate = 16 * (self.scenario.n_steps + 1)
+        size = max(1, TRAJECTORY_BYTES // per_candidate)
+        costs, why = [], []
+        for i in range(0, K.shape[0], size):
+            c, w = self._costs(self._simulate(K[i : i + size]), K[i : i + size])
+            costs.append(c)
+            why += w
+        return np.concatenate(costs), why
 
     def _simulate(self, K: Array):
         """Simulate a batch; a batch whose worker process died is retried once."""
