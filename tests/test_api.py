@@ -137,3 +137,43 @@ def test_public_names_are_documented():
         obj = getattr(tuning, name)
         if callable(obj) and not isinstance(obj, tuning.Units):
             assert (obj.__doc__ or "").strip(), name
+
+
+@pytest.mark.parametrize(
+    "call,match",
+    [
+        (lambda: tuning.simulate(G3, 3), "controllers must be"),
+        (lambda: tuning.simulate(PAPER, []), "no controller given"),
+        (lambda: tuning.simulate(G3, "nosuch"), "has no named controllers"),
+        (lambda: tuning.tune(G3, options="x"), "options must be a dict"),
+        (lambda: tuning.tune(G3, tuner=3), "tuner must be a name"),
+        (lambda: tuning.tune(G3, tuner="", budget=8), "unknown tuner ''"),
+        (lambda: tuning.tune(G3, scenario=["a"]), "scenario must be a scenario name"),
+        (lambda: tuning.tune(G3, out=""), "non-empty path"),
+        (lambda: tuning.resume(None), "non-empty path"),
+        (
+            lambda: tuning.tune(G3, budget=8, scenario={"setpoint": 0.0, "horizon": 5.0}),
+            "zero set-point and no road",
+        ),
+    ],
+)
+def test_bad_api_input_is_a_one_line_config_error(call, match):
+    with pytest.raises(tuning.ConfigError, match=match) as info:
+        call()
+    assert "\n" not in str(info.value)
+
+
+def test_equal_controller_names_are_kept_apart():
+    r1 = tuning.tune(G3, tuner="random", budget=16, seed=1, n_jobs=1)
+    r2 = tuning.tune(G3, tuner="random", budget=16, seed=7, n_jobs=1)
+    assert list(tuning.simulate(G3, [r1, r2], trajectories=False)) == [
+        "tuned(random)",
+        "tuned(random) 2",
+    ]
+
+
+def test_compound_units_compose_with_parentheses():
+    u = tuning.Units("N/m", "m s")
+    assert (u.kc, u.of("ise"), u.of("itae")) == ("(m s)/(N/m)", "(N/m)²·s", "(N/m)·s²")
+    with pytest.raises(tuning.ConfigError, match="printable"):
+        tuning.Units("m\n", "N")

@@ -193,3 +193,16 @@ def test_a_fifo_as_config_does_not_hang(tmp_path):
     os.mkfifo(fifo)
     code, _, err = run("simulate", str(fifo))  # run() has a timeout: a hang fails the test
     assert code == 2 and "is not a regular file" in err
+
+
+@pytest.mark.parametrize(
+    "extra,message",
+    [
+        (["--tmax", "5"], "add --plot DIR"),
+        (["--tmax", "0", "--plot", "/tmp/tuning-tmax-test"], "--tmax must be a time > 0"),
+        (["--tmax", "nan", "--plot", "/tmp/tuning-tmax-test"], "--tmax must be a time > 0"),
+    ],
+)
+def test_tmax_is_checked_before_anything_is_simulated(extra, message):
+    code, out, err = run("simulate", str(PAPER), *extra)
+    assert code == 2 and message in err and out == "", err

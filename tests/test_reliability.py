@@ -149,6 +149,7 @@ def test_torn_last_line_is_ignored(tmp_path):
     hist = tmp_path / "history.jsonl"
     lines = hist.read_text().splitlines(keepends=True)
     hist.write_text("".join(lines[:2]) + lines[2][: len(lines[2]) // 2])
+    (tmp_path / "result.json").unlink()  # the crash came before the run could finish
     r = run_cli("tune", "--resume", str(tmp_path), "--json", timeout=300)
     assert r.returncode == 0, r.stderr
     b = json.loads(r.stdout)
@@ -676,3 +677,77 @@ def test_a_finished_result_that_no_longer_matches_is_refused(tmp_path):
     (tmp_path / "result.json").write_text(json.dumps(result))
     r = run_cli("tune", "--resume", str(tmp_path), timeout=300)
     assert r.returncode == 2 and "does not match run.json" in r.stderr, r.stderr
+
+
+def test_repeated_sigterms_still_save_the_best_so_far(tmp_path):
+    p = tune(
+        str(PAPER),
+        "--tuner",
+        "random",
+        "--budget",
+        "100000",
+        *COMMON,
+        "--set",
+        "tuners.random.batch=200",
+        "--out",
+        str(tmp_path),
+    )
+    wait_lines(tmp_path / "history.jsonl", 3, p)
+    for _ in range(5):  # as timeout(1) or an impatient supervisor would
+        p.send_signal(signal.SIGTERM)
+        time.sleep(0.05)
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == 143 and "Traceback" not in err, err
+    assert json.loads((tmp_path / "result.json").read_text())["interrupted"] is True
+
+
+def test_resume_imports_no_code_its_directory_alone_names(tmp_path):
+    # run.json names a module:function objective (it could have been edited to name any
+    # module): --resume refuses until the user names it with --plugin
+    lines = _unfinished_run(tmp_path)
+    meta = json.loads((tmp_path / "run.json").read_text())
+    meta["objective"] = "plugins_for_tests:overshoot_then_ise"
+    (tmp_path / "run.json").write_text(json.dumps(meta))
+    (tmp_path / "history.jsonl").write_text("")  # (a fresh history for the changed run)
+    r = run_cli("tune", "--resume", str(tmp_path), timeout=120)
+    assert r.returncode == 2 and "--plugin plugins_for_tests:overshoot_then_ise" in r.stderr
+    r = run_cli(
+        "tune",
+        "--resume",
+        str(tmp_path),
+        "--plugin",
+        "plugins_for_tests:overshoot_then_ise",
+        "--json",
+        timeout=300,
+    )
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["objective"] == "plugins_for_tests:overshoot_then_ise"
+    assert lines
+
+
+def test_a_new_run_over_an_old_one_never_inherits_its_result(tmp_path):
+    # the old run's result.json goes when the new run starts: killed early, the new run is
+    # not taken for the old, finished one
+    assert _unfinished_run(tmp_path)
+    r = run_cli("tune", "--resume", str(tmp_path), "--json", timeout=300)
+    assert r.returncode == 0 and (tmp_path / "result.json").exists()
+    p = tune(
+        str(PAPER),
+        "--tuner",
+        "random",
+        "--budget",
+        "100000",
+        *COMMON,
+        "--set",
+        "tuners.random.batch=20",
+        "--out",
+        str(tmp_path),
+    )
+    t0 = time.time()  # wait until the new run has replaced run.json, then for 2 batches
+    while json.loads((tmp_path / "run.json").read_text())["budget"] != 100000:
+        assert time.time() - t0 < 60 and p.poll() is None
+        time.sleep(0.05)
+    wait_lines(tmp_path / "history.jsonl", 2, p)
+    p.send_signal(signal.SIGKILL)
+    p.wait(timeout=60)
+    assert not (tmp_path / "result.json").exists()

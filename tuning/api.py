@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Mapping
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -111,6 +112,11 @@ def config_for(
         A scenario name of the config, or a scenario table (``{"setpoint": 1.0, "horizon":
         20.0, "dt": 0.01}``, keys as in a config's ``[scenarios.NAME]``), added as ``"custom"``.
     """
+    if scenario is not None and not isinstance(scenario, str | Mapping):
+        raise ConfigError(
+            f"scenario must be a scenario name or a table such as {{'setpoint': 1.0}} "
+            f"(got {scenario!r})"
+        )
     if isinstance(system, str | Path):
         cfg = load(system, overrides)
     elif isinstance(system, Config):
@@ -222,6 +228,10 @@ def tune(
     """
     from tuning import session
 
+    if tuner is not None and not isinstance(tuner, str):
+        raise ConfigError(f"tuner must be a name such as 'de' (got {tuner!r})")
+    if options is not None and not isinstance(options, Mapping):
+        raise ConfigError(f"options must be a dict of the tuner's options (got {options!r})")
     cfg, scenario_name = config_for(system, scenario, overrides)
     if bounds:
         given = {k: list(v) if isinstance(v, tuple | list) else v for k, v in bounds.items()}
@@ -236,18 +246,33 @@ def tune(
         seed=seed,
     )
     return session.start(
-        cfg, meta, out=None if out is None else Path(out), n_jobs=n_jobs, progress=progress
+        cfg, meta, out=None if out is None else _path(out), n_jobs=n_jobs, progress=progress
     )
 
 
-def resume(directory: str | Path, *, n_jobs: int | None = None, progress: bool = False) -> Result:
+def resume(
+    directory: str | Path,
+    *,
+    n_jobs: int | None = None,
+    progress: bool = False,
+    plugins: Iterable[str] = (),
+) -> Result:
     """Continue the run checkpointed in ``directory`` (by `tune` with ``out``, or the CLI).
 
-    A finished run is returned as recorded and its files are left untouched.
+    A finished run is returned as recorded and its files are left untouched. ``plugins``
+    lists the ``"module:attribute"`` tuner or objective the run uses, if any: a resumed run
+    imports no code that only its directory names.
     """
     from tuning import session
 
-    return session.resume(Path(directory), n_jobs=n_jobs, progress=progress)
+    return session.resume(_path(directory), n_jobs=n_jobs, progress=progress, plugins=plugins)
+
+
+def _path(p: Any, what: str = "directory") -> Path:
+    """A non-empty path, or a one-line ConfigError."""
+    if not isinstance(p, str | Path) or not str(p):
+        raise ConfigError(f"the run {what} must be a non-empty path (got {p!r})")
+    return Path(p)
 
 
 ControllerLike = Gains | Result | ControllerSpec | str
@@ -257,6 +282,11 @@ def _spec(name: str, c: ControllerLike, cfg: Config) -> ControllerSpec:
     if isinstance(c, ControllerSpec):
         return c
     if isinstance(c, str):
+        if not cfg.controllers:
+            raise ConfigError(
+                f"unknown controller {c!r}: this system has no named controllers; give a "
+                "tuning.Gains or a tuning.Result"
+            )
         return cfg.controller(c)
     if isinstance(c, Result):
         return ControllerSpec(name, c.pid, c.gains, f"tuned by {c.tuner}")
@@ -275,17 +305,31 @@ def controller_specs(
     if controllers is None:
         return list(cfg.controllers.values())
     if isinstance(controllers, Mapping):
-        return [_spec(str(n), c, cfg) for n, c in controllers.items()]
-    if isinstance(controllers, Gains | Result | ControllerSpec | str):
-        controllers = [controllers]
+        specs = [_spec(str(n), c, cfg) for n, c in controllers.items()]
+    else:
+        if isinstance(controllers, Gains | Result | ControllerSpec | str):
+            controllers = [controllers]
+        elif not isinstance(controllers, list | tuple):
+            raise ConfigError(
+                f"controllers must be a tuning.Gains, a tuning.Result, a controller name, or a "
+                f"list or dict of them (got {type(controllers).__name__})"
+            )
+        specs = []
+        for i, c in enumerate(controllers):
+            default = (
+                c
+                if isinstance(c, str)
+                else (f"tuned({c.tuner})" if isinstance(c, Result) else f"controller {i + 1}")
+            )
+            specs.append(_spec(default, c, cfg))
+    if not specs:
+        raise ConfigError("no controller given: pass None for the config's, or some controllers")
+    # names are keys of the result: the second of two equal names becomes "NAME 2", ...
+    seen: dict[str, int] = {}
     out = []
-    for i, c in enumerate(controllers):
-        default = (
-            c
-            if isinstance(c, str)
-            else (f"tuned({c.tuner})" if isinstance(c, Result) else f"controller {i + 1}")
-        )
-        out.append(_spec(default, c, cfg))
+    for spec in specs:
+        k = seen[spec.name] = seen.get(spec.name, 0) + 1
+        out.append(spec if k == 1 else replace(spec, name=f"{spec.name} {k}"))
     return out
 
 
@@ -383,6 +427,6 @@ def compare(
         scenarios=list(scenarios) if scenarios is not None else None,
         objectives=list(objectives) if objectives is not None else None,
         n_jobs=n_jobs,
-        out=None if out is None else Path(out),
+        out=None if out is None else _path(out),
         resume=resume,
     )

@@ -132,6 +132,8 @@ class Checkpoint:
     def start(cls, directory: Path, meta: dict[str, Any]) -> Checkpoint:
         """Begin a new run in ``directory`` (replacing a previous run's checkpoint there)."""
         ensure_dir(directory)
+        # a previous run's result must not pass for this run's (were this one to be killed)
+        (directory / "result.json").unlink(missing_ok=True)
         write_atomic(directory / "run.json", json.dumps({"format": FORMAT, **meta}, indent=1))
         write_atomic(directory / "history.jsonl", "")
         return cls(directory, meta)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 from typing import Any
@@ -22,6 +23,13 @@ class _Parser(argparse.ArgumentParser):
             EXIT_BAD_INPUT,
             f"tuning: error: {message} (see {self.prog} --help)\n",
         )
+
+
+def _directory(text: str) -> Path:
+    """A directory argument: a non-empty path (``--out ""`` would mean the current one)."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError("a directory must be a non-empty path")
+    return Path(text)
 
 
 def _backend_flags(p: argparse.ArgumentParser) -> None:
@@ -57,7 +65,7 @@ def _parser() -> argparse.ArgumentParser:
         help="override a config value, e.g. --set plant.ms=2500",
     )
     s.add_argument("--json", action="store_true", help="print one JSON document")
-    s.add_argument("--plot", metavar="DIR", type=Path, help="write PNG figures into DIR")
+    s.add_argument("--plot", metavar="DIR", type=_directory, help="write PNG figures into DIR")
     s.add_argument(
         "--tmax",
         type=float,
@@ -96,12 +104,20 @@ def _parser() -> argparse.ArgumentParser:
     )
     t.add_argument(
         "--out",
-        type=Path,
+        type=_directory,
         metavar="DIR",
         help="checkpoint every batch and write result.json into DIR",
     )
     t.add_argument(
-        "--resume", type=Path, metavar="DIR", help="continue the run checkpointed in DIR"
+        "--resume", type=_directory, metavar="DIR", help="continue the run checkpointed in DIR"
+    )
+    t.add_argument(
+        "--plugin",
+        action="append",
+        default=[],
+        metavar="MODULE:NAME",
+        help="with --resume: allow the run's module:name tuner or objective to be imported "
+        "(a resumed run imports no code its directory alone names)",
     )
     _backend_flags(t)
     t.add_argument("--json", action="store_true", help="print one JSON document")
@@ -125,7 +141,7 @@ def _parser() -> argparse.ArgumentParser:
     )
     c.add_argument(
         "--out",
-        type=Path,
+        type=_directory,
         metavar="DIR",
         help="write compare.json and figures; every finished run goes to DIR/cells.jsonl",
     )
@@ -147,6 +163,11 @@ def _simulate(args: argparse.Namespace) -> int:
     from tuning import _kernel, report
     from tuning.config import load
 
+    if args.tmax is not None:
+        if args.plot is None:
+            raise ConfigError("--tmax sets the time axis of the figures; add --plot DIR")
+        if not (math.isfinite(args.tmax) and args.tmax > 0):
+            raise ConfigError(f"--tmax must be a time > 0, s, e.g. 10 (got {args.tmax})")
     cfg = load(args.config, args.set)
     name = args.scenario or cfg.default_scenario()
     scenario = cfg.scenario(name)
@@ -237,9 +258,9 @@ def _tune(args: argparse.Namespace) -> int:
                 f"--resume DIR takes the run from DIR/run.json; give no config or tuning flags "
                 f"(got {', '.join(given)}; only --jobs, --json and --backend apply)"
             )
-        cfg, ckpt, _ = session.load_run(args.resume)
+        cfg, ckpt, _ = session.load_run(args.resume, repair=False)
         tuner = ckpt.meta["tuner"]
-        finished = session.finished(args.resume) is not None
+        finished = session.finished_run(args.resume) is not None
         if finished:
             print(
                 f"tuning: the run in {args.resume} is finished; its result as recorded "
@@ -249,7 +270,7 @@ def _tune(args: argparse.Namespace) -> int:
         out = args.resume
 
         def run():
-            return session.resume(args.resume, **flags)
+            return session.resume(args.resume, plugins=args.plugin, **flags)
 
     else:
         if not args.config:

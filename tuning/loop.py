@@ -71,7 +71,9 @@ class Loop:
             if value is None:
                 continue
             if isinstance(value, bool) or not (
-                isinstance(value, int | float | np.floating) and np.isfinite(value) and value > 0
+                isinstance(value, int | float | np.floating | np.integer)
+                and np.isfinite(value)
+                and value > 0
             ):
                 raise ConfigError(
                     f"{key} must be a finite time constant > 0, s, or None for none (got {value!r})"

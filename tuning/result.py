@@ -108,26 +108,29 @@ class Result:
 
         Costs written as None (non-finite) come back as inf; the loop is not in the file.
         """
+        if not isinstance(path, str | Path) or not str(path):
+            raise ConfigError(f"a result file must be a non-empty path (got {path!r})")
         p = Path(path)
         if p.is_dir():
             p = p / "result.json"
         try:
             d = json.loads(read_text(p, "result file"))
-            g = d["gains"]
-            known = {f.name for f in fields(cls)} - {"loop", "gains", "cost"}
-            kwargs = {k: v for k, v in d.items() if k in known}
-            cost = d.get("cost")
-            return cls(
-                gains=Gains(float(g["kc"]), g.get("ti"), g.get("td")),
-                cost=float("inf") if cost is None else float(cost),
-                **kwargs,
-            )
         except FileNotFoundError as exc:
             raise ConfigError(
                 f"result file {str(p)!r} not found (written by tuning tune --out DIR)"
             ) from exc
-        except (OSError, ValueError, KeyError, TypeError) as exc:
-            raise ConfigError(f"result file {str(p)!r} is not a tuning result: {exc}") from exc
+        except (ValueError, RecursionError) as exc:
+            raise ConfigError(f"result file {str(p)!r} is not JSON: {str(exc)[:80]}") from None
+        _check_fields(d, str(p))
+        g = d["gains"]
+        known = {f.name for f in fields(cls)} - {"loop", "gains", "cost"}
+        kwargs = {k: v for k, v in d.items() if k in known}
+        cost = d.get("cost")
+        return cls(
+            gains=Gains(float(g["kc"]), g.get("ti"), g.get("td")),
+            cost=float("inf") if cost is None else float(cost),
+            **kwargs,
+        )
 
     @property
     def pid(self) -> PID:
@@ -175,6 +178,73 @@ def _json_safe(x: Any) -> Any:
     if isinstance(x, np.integer | np.bool_):
         return x.item()
     return x
+
+
+def _is_number(x: Any) -> bool:
+    return isinstance(x, int | float) and not isinstance(x, bool)
+
+
+#: what each field of result.json must be (a result file may have been edited)
+_FIELDS: dict[str, tuple[str, Any]] = {
+    "tuner": ("a string", lambda x: isinstance(x, str)),
+    "objective": ("a string", lambda x: isinstance(x, str)),
+    "scenario": ("a string", lambda x: isinstance(x, str)),
+    "cost": ("a number or null", lambda x: x is None or _is_number(x)),
+    "n_evals": (
+        "an integer >= 0",
+        lambda x: isinstance(x, int) and not isinstance(x, bool) and x >= 0,
+    ),
+    "wall_time_s": ("a number", _is_number),
+    "seed": ("an integer", lambda x: isinstance(x, int) and not isinstance(x, bool)),
+    "history": ("an object", lambda x: isinstance(x, dict)),
+    "info": (
+        "an object of numbers",
+        lambda x: isinstance(x, dict) and all(_is_number(v) for v in x.values()),
+    ),
+    "structure": ("an object", lambda x: isinstance(x, dict)),
+    "n_penalised": ("an integer", lambda x: isinstance(x, int) and not isinstance(x, bool)),
+    "penalties": ("an object", lambda x: isinstance(x, dict)),
+    "config_digest": ("a string", lambda x: isinstance(x, str)),
+    "interrupted": ("true or false", lambda x: isinstance(x, bool)),
+    "on_bound": (
+        "a list of names",
+        lambda x: isinstance(x, list) and all(isinstance(v, str) for v in x),
+    ),
+    "versions": ("an object", lambda x: isinstance(x, dict)),
+}
+
+
+def _check_fields(d: Any, where: str) -> None:
+    """A one-line ConfigError unless ``d`` has the shape `Result.to_dict` writes."""
+    if not isinstance(d, dict):
+        raise ConfigError(f"result file {where!r} is not a tuning result (not a JSON object)")
+    g = d.get("gains")
+    if not (
+        isinstance(g, dict)
+        and _is_number(g.get("kc"))
+        and all(g.get(k) is None or _is_number(g.get(k)) for k in ("ti", "td"))
+    ):
+        raise ConfigError(
+            f"result file {where!r}: gains must be {{kc: number, ti, td: number or null}}"
+        )
+    missing = [
+        k
+        for k in ("tuner", "objective", "scenario", "n_evals", "wall_time_s", "seed")
+        if k not in d
+    ]
+    if missing:
+        raise ConfigError(f"result file {where!r} lacks {', '.join(missing)}: not a tuning result")
+    for key, (what, ok) in _FIELDS.items():
+        if key in d and not ok(d[key]):
+            raise ConfigError(f"result file {where!r}: {key} must be {what} (got {d[key]!r:.60})")
+    s = d.get("structure", {})
+    if s.get("derivative", "error") not in ("error", "measurement") or not (
+        s.get("filter_n") is None or _is_number(s.get("filter_n"))
+    ):
+        raise ConfigError(
+            f"result file {where!r}: structure must be {{derivative: 'error' or "
+            f"'measurement', filter_n: number or null}} (got {s!r:.60})"
+        )
 
 
 def load_gains(path: str | Path) -> tuple[str, Gains, dict[str, Any]]:

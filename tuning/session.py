@@ -16,9 +16,11 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import signal
 import time
 import warnings
+from collections.abc import Iterable
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -71,7 +73,26 @@ class RunInterrupted(KeyboardInterrupt):
 
 
 def _on_sigterm(signum: int, frame: Any) -> None:
+    # one SIGTERM stops the run; those that follow (timeout(1) signals the whole group,
+    # systemd repeats) are ignored until the best so far is saved and the handler restored
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
     raise SignalError(128 + signum)
+
+
+@contextlib.contextmanager
+def _shielded() -> Any:
+    """SIGINT and SIGTERM ignored while the best result so far is written (main thread)."""
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    saved = {s: signal.signal(s, signal.SIG_IGN) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, handler in saved.items():
+            signal.signal(s, handler)
 
 
 def plan(
@@ -89,12 +110,12 @@ def plan(
     Returns the run's description as it is written to ``run.json`` (JSON-safe).
     """
     spec = cfg.tuning
-    name = tuner or spec.tuner
+    name = spec.tuner if tuner is None else tuner
     return {
         "config": cfg.data,
         "source": cfg.source,
         "tuner": name,
-        "options": dict(spec.options.get(name, {}), **(options or {})),
+        "options": dict(spec.options.get(name, {}), **dict(options or {})),
         "objective": objective if objective is not None else spec.objective,
         "scenario": scenario or cfg.default_scenario(closed_loop=True),
         "budget": budget if budget is not None else spec.budget,
@@ -173,39 +194,74 @@ def resume(
     n_jobs: int | None = None,
     progress: bool = False,
     handle_sigterm: bool = False,
+    plugins: Iterable[str] = (),
 ) -> Result:
     """Continue the run checkpointed in ``directory`` (see `start` for the other parameters).
 
     A finished run is not run again: its result is returned as recorded, nothing written.
+    ``plugins`` names the ``module:attribute`` tuner or objective the run uses, if any: a
+    resumed run never imports code that only its directory names.
     """
     directory = Path(directory)
-    done = _finished_as_recorded(directory)
+    done = finished_run(directory)
     if done is not None:
         return done
     with locked(directory):
         # read again, now that no other process writes it (one may have finished it meanwhile)
-        done = _finished_as_recorded(directory)
+        done = finished_run(directory)
         if done is not None:
             return done
         cfg, ckpt, batches = load_run(directory)
+        _allowed(directory, ckpt.meta, plugins)
         return _run(
             cfg, ckpt.meta, ckpt, batches, n_jobs, progress, handle_sigterm, directory, resumed=True
         )
 
 
-def _finished_as_recorded(directory: Path) -> Result | None:
-    """The finished run's result with its loop, checked against its run.json; nothing written."""
+def finished_run(directory: Path) -> Result | None:
+    """The finished run in ``directory`` with its loop, checked against its checkpoint.
+
+    None if the run did not finish. Nothing is written. ``result.json`` must agree with
+    ``run.json`` (tuner, seed, config) and with the history its digest chain protects (the
+    number of evaluations, and the gains with their cost); else a one-line ConfigError.
+    """
     done = finished(directory)
     if done is None:
         return None
-    cfg, ckpt, _ = load_run(directory, repair=False)
+    cfg, ckpt, batches = load_run(directory, repair=False)
     meta = ckpt.meta
-    if (done.tuner, done.seed, done.config_digest) != (meta["tuner"], meta["seed"], cfg.digest):
+    n = sum(len(b["K"]) for b in batches)
+    row = done.gains.as_row().tolist()
+    recorded = {(tuple(k), c) for b in batches for k, c in zip(b["K"], b["cost"], strict=True)}
+    if (
+        (done.tuner, done.seed, done.config_digest) != (meta["tuner"], meta["seed"], cfg.digest)
+        or done.n_evals != n
+        or (math.isfinite(done.cost) and (tuple(row), done.cost) not in recorded)
+    ):
         raise ConfigError(
             f"--resume {str(directory)!r}: the finished result.json does not match run.json "
-            "(one of them was changed); start a new run"
+            "and its history (one of them was changed); start a new run"
         )
     return replace(done, loop=cfg.loop)
+
+
+def code_references(meta: dict[str, Any]) -> list[str]:
+    """The ``module:attribute`` plugins a run's description would import (tuner, objective)."""
+    objective = meta.get("objective")
+    if isinstance(objective, dict):
+        objective = objective.get("name")
+    return [r for r in (meta.get("tuner"), objective) if isinstance(r, str) and ":" in r]
+
+
+def _allowed(directory: Path, meta: dict[str, Any], plugins: Iterable[str]) -> None:
+    """Refuse to import code that only a run directory names (it may have been edited)."""
+    missing = [r for r in code_references(meta) if r not in set(plugins)]
+    if missing:
+        flags = " ".join(f"--plugin {r}" for r in missing)
+        raise ConfigError(
+            f"--resume {str(directory)!r}: run.json names code to import ({', '.join(missing)}); "
+            f"a resumed run imports only code you name: add {flags}"
+        )
 
 
 def _run(
@@ -248,19 +304,24 @@ def _run(
     seed = meta["seed"]
     previous = signal.signal(signal.SIGTERM, _on_sigterm) if handle_sigterm else None
     t0 = time.perf_counter()
+    stopping = False
     try:
         result = run_tuner(tuner, problem, seed, config_digest=cfg.digest, name=name)
     except (KeyboardInterrupt, SignalError) as exc:
         code = exc.code if isinstance(exc, SignalError) else 130
+        stopping = isinstance(exc, SignalError)
         wall = time.perf_counter() - t0
-        raise _interrupted(problem, name, seed, cfg, wall, save_to, code) from None
+        with _shielded():  # a second signal (timeout, systemd) must not cut the save short
+            stopped = _interrupted(problem, name, seed, cfg, wall, save_to, code)
+        raise stopped from None
     except WorkerError as exc:
         where = f"; its checkpoint is intact: tuning tune --resume {ckpt.directory}" if ckpt else ""
         raise WorkerError(f"{exc}{where}") from exc
     finally:
         if bar is not None:
             bar.close()
-        if previous is not None:
+        if previous is not None and not stopping:
+            # (after a SIGTERM the process is on its way out: later ones stay ignored)
             signal.signal(signal.SIGTERM, previous)
     result = replace(result, loop=cfg.loop)
     if ckpt is not None:
@@ -398,7 +459,8 @@ def compare(
             }
             path = None if target is None else target / "compare.json"
             if path is not None:
-                write_atomic(path, json.dumps(doc, indent=1))
+                with _shielded():
+                    write_atomic(path, json.dumps(doc, indent=1))
             raise CompareInterrupted(doc, path, code, len(partial), len(cells)) from None
         finally:
             if previous is not None:
