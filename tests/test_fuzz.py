@@ -287,3 +287,181 @@ def test_cli_never_tracebacks_or_hangs(small_config, argv):
             argv,
             text,
         )
+
+
+# ---- tuner options and objective parameters ----
+
+TUNER_OPTIONS = {
+    "ga": ["population", "cxpb", "mutpb", "eta", "tournament", "elite"],
+    "de": ["popsize", "strategy", "mutation", "recombination", "tol"],
+    "random": ["batch"],
+    "bayes": ["sampler", "batch", "n_startup", "refine", "sigma0", "storage", "study_name"],
+    "ziegler-nichols": ["controller", "kc_divisor", "ti_factor"],
+}
+
+
+@settings(
+    max_examples=150, deadline=None, phases=PHASES, suppress_health_check=[HealthCheck.too_slow]
+)
+@given(
+    tuner=st.sampled_from(sorted(TUNER_OPTIONS)),
+    data=st.data(),
+)
+def test_any_tuner_option_value_tunes_or_is_one_line(small_config, tuner, data):
+    from tuning.tuners import make_tuner
+
+    key = data.draw(st.sampled_from(TUNER_OPTIONS[tuner]))
+    value = data.draw(values)
+    if key == "storage" and isinstance(value, str):
+        value = None  # a storage URL is the user's own database: not fuzzed here
+    try:
+        t = make_tuner(tuner, {key: value})
+    except ConfigError as exc:
+        assert "\n" not in str(exc)
+        return
+    from tuning.config import load
+    from tuning.run import problem_from_config, run_tuner
+
+    problem = problem_from_config(load(small_config), budget=32, jobs=1)
+    with time_limit(120):
+        try:
+            r = run_tuner(t, problem, 0)
+        except ConfigError as exc:
+            assert "\n" not in str(exc)
+        else:
+            assert r.n_evals <= 32
+
+
+@settings(max_examples=100, deadline=None, phases=PHASES)
+@given(
+    table=st.one_of(
+        st.fixed_dictionaries(
+            {"name": st.just("overshoot-penalty")},
+            optional={"base": values, "limit": values, "weight": values, "extra": values},
+        ),
+        st.fixed_dictionaries(
+            {"name": st.just("weighted")},
+            optional={"weights": st.one_of(values, st.dictionaries(st.text(max_size=12), values))},
+        ),
+    )
+)
+def test_any_objective_parameters_resolve_or_are_one_line(table):
+    from tuning.objectives import resolve
+
+    try:
+        resolve(table)
+    except ConfigError as exc:
+        assert "\n" not in str(exc)
+
+
+# ---- run directories ----
+
+
+@pytest.fixture(scope="module")
+def unfinished_run(small_config, tmp_path_factory):
+    """A random run of 48 evaluations in 3 batches, its result, and the directory without it."""
+    d = tmp_path_factory.mktemp("run")
+    out = io.StringIO()
+    argv = ["tune", str(small_config), "--tuner", "random", "--budget", "48", "--jobs", "1"]
+    argv += ["--set", "tuners.random.batch=16", "--json", "--out", str(d)]
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(io.StringIO()):
+        assert main(argv) == 0
+    import json
+
+    ref = json.loads(out.getvalue())
+    (d / "result.json").unlink()
+    return d, {k: ref[k] for k in ("gains", "cost", "n_evals")}
+
+
+@st.composite
+def run_directory_edits(draw):
+    """One edit of a run directory: a JSON value replaced or dropped, bytes cut or added."""
+    target = draw(st.sampled_from(["run.json", "history.jsonl", "study.db", "result.json"]))
+    kind = draw(st.sampled_from(["value", "drop", "truncate", "garbage", "swap"]))
+    return target, kind, draw(values), draw(st.integers(0, 10**6)), draw(st.binary(max_size=64))
+
+
+def _edit_json(obj, index, new, drop):
+    """Replace (or drop) the index-th value of a JSON document, in document order."""
+    nodes = []
+
+    def walk(node):
+        if isinstance(node, dict):
+            for k in list(node):
+                nodes.append((node, k))
+                walk(node[k])
+        elif isinstance(node, list):
+            for i in range(len(node)):
+                nodes.append((node, i))
+                walk(node[i])
+
+    walk(obj)
+    if not nodes:
+        return obj
+    parent, key = nodes[index % len(nodes)]
+    if drop and isinstance(parent, dict):
+        del parent[key]
+    else:
+        parent[key] = new
+    return obj
+
+
+@settings(
+    max_examples=120, deadline=None, phases=PHASES, suppress_health_check=[HealthCheck.too_slow]
+)
+@given(edit=run_directory_edits())
+def test_an_edited_run_directory_resumes_identically_or_is_refused(
+    unfinished_run, tmp_path_factory, edit
+):
+    # whatever is done to a run directory, --resume gives the uninterrupted result or a
+    # one-line refusal; never a traceback, never a different result, never code run from it
+    import json
+    import shutil
+
+    src, ref = unfinished_run
+    d = tmp_path_factory.mktemp("edited") / "run"
+    shutil.copytree(src, d)
+    target, kind, value, index, junk = edit
+    path = d / target
+    if target == "study.db":
+        path.write_bytes(junk)  # never opened on resume: must change nothing
+    elif target == "result.json":
+        path.write_text(json.dumps({"tuner": value, "interrupted": value}))
+    else:
+        text = path.read_text()
+        if kind in ("value", "drop"):
+            lines = text.splitlines()
+            i = index % max(len(lines), 1)
+            if lines:
+                try:
+                    doc = json.loads(lines[i]) if target == "history.jsonl" else json.loads(text)
+                except ValueError:
+                    return
+                doc = _edit_json(doc, index // 7, value, kind == "drop")
+                if target == "history.jsonl":
+                    lines[i] = json.dumps(doc)
+                    text = "\n".join(lines) + "\n"
+                else:
+                    text = json.dumps(doc)
+        elif kind == "truncate":
+            text = text[: index % (len(text) + 1)]
+        elif kind == "garbage":
+            cut = index % (len(text) + 1)
+            text = text[:cut] + junk.decode("latin-1") + text[cut:]
+        else:
+            lines = text.splitlines(keepends=True)
+            if len(lines) >= 2:
+                lines[0], lines[-1] = lines[-1], lines[0]
+            text = "".join(lines)
+        path.write_text(text)
+    out, err = io.StringIO(), io.StringIO()
+    with time_limit(120), contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = main(["tune", "--resume", str(d), "--json", "--jobs", "1"])
+    assert "Traceback" not in err.getvalue()
+    assert code in (0, 2), err.getvalue()
+    if code == 0:
+        got = json.loads(out.getvalue())
+        assert {k: got[k] for k in ref} == ref, (edit, err.getvalue())
+    else:
+        errors = [x for x in err.getvalue().splitlines() if x.startswith("tuning: error")]
+        assert len(errors) == 1, err.getvalue()

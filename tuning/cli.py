@@ -533,6 +533,16 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("tuning: interrupted", file=sys.stderr)
         return 130
+    except Exception as exc:  # a bug, not bad input: still one line, and how to see more
+        if debug:
+            raise
+        first = str(exc).splitlines()[0] if str(exc) else ""
+        print(
+            f"tuning: internal error: {type(exc).__name__}: {first} (rerun with --debug for "
+            "the traceback, and please report it)",
+            file=sys.stderr,
+        )
+        return 1
 
 
 if __name__ == "__main__":

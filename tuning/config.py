@@ -253,6 +253,14 @@ def _signal(v: float | dict[str, Any], where: str, horizon: float) -> PiecewiseC
             raise ConfigError(
                 f"{where}.{key} must span a finite range, [low, high] (got [{low}, {high}])"
             )
+    if v["stop"] is not None and not v["start"] < v["stop"]:
+        raise ConfigError(
+            f"{where}: need start < stop, s (got start={v['start']:g}, stop={v['stop']:g})"
+        )
+    if v["start"] >= horizon:
+        # a road that begins after the horizon is never seen (a scenario shortened by
+        # --set, say): flat over the whole run
+        return constant(0.0)
     # the road beyond the horizon is never seen: do not draw it
     stop = horizon if v["stop"] is None else min(v["stop"], horizon)
     amp, dur = tuple(v["amplitude"]), tuple(v["duration"])

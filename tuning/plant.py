@@ -256,7 +256,15 @@ def plant_from_ss(
     E : length-n list, optional
         Disturbance input column (zeros if omitted).
     """
-    Aa = np.asarray(A, dtype=float)
+    rows = A.tolist() if isinstance(A, np.ndarray) else A
+    if not isinstance(rows, list | tuple) or not all(isinstance(r, list | tuple) for r in rows):
+        raise ConfigError("plant.A must be a list of rows, e.g. A = [[0, 1], [-2, -3]]")
+    lengths = sorted({len(r) for r in rows})
+    if len(lengths) > 1:
+        raise ConfigError(
+            f"plant.A has rows of different lengths {lengths}; it must be a square n×n matrix"
+        )
+    Aa = np.asarray(rows, dtype=float)
     if Aa.ndim != 2 or Aa.shape[0] != Aa.shape[1] or Aa.shape[0] == 0:
         raise ConfigError(f"plant.A must be a square n×n matrix (got shape {Aa.shape})")
     n = Aa.shape[0]
