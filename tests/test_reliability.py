@@ -751,3 +751,60 @@ def test_a_new_run_over_an_old_one_never_inherits_its_result(tmp_path):
     p.send_signal(signal.SIGKILL)
     p.wait(timeout=60)
     assert not (tmp_path / "result.json").exists()
+
+
+def test_a_run_directory_can_be_moved_or_copied(tmp_path):
+    # nothing in a run directory names where it was: a copy and a moved original both resume
+    # to the uninterrupted result
+    import shutil
+
+    ref = run_cli(
+        "tune",
+        str(PAPER),
+        "--tuner",
+        "random",
+        "--budget",
+        "48",
+        "--set",
+        "tuners.random.batch=16",
+        *COMMON,
+        timeout=300,
+    )
+    assert ref.returncode == 0, ref.stderr
+    first = tmp_path / "first"
+    _unfinished_run(first)
+    shutil.copytree(first, tmp_path / "copy")
+    first.rename(tmp_path / "moved")
+    for d in ("copy", "moved"):
+        r = run_cli("tune", "--resume", str(tmp_path / d), "--json", timeout=300)
+        assert r.returncode == 0, r.stderr
+        a, b = json.loads(ref.stdout), json.loads(r.stdout)
+        assert (b["gains"], b["cost"], b["n_evals"]) == (a["gains"], a["cost"], a["n_evals"])
+
+
+def test_compare_never_writes_through_a_planted_link(tmp_path):
+    out = tmp_path / "cmp"
+    out.mkdir()
+    outside = tmp_path / "outside.jsonl"
+    outside.write_text("")
+    (out / "cells.jsonl").symlink_to(outside)
+    r = run_cli(
+        "compare",
+        str(PAPER),
+        "--tuners",
+        "random",
+        "--seeds",
+        "1",
+        "--budget",
+        "8",
+        "--jobs",
+        "1",
+        "--set",
+        "scenarios.1.horizon=30.0",
+        "--out",
+        str(out),
+        "--resume",
+        timeout=300,
+    )
+    assert r.returncode == 2 and "symbolic link" in r.stderr, r.stderr
+    assert outside.read_text() == ""
