@@ -105,12 +105,13 @@ def test_kill_9_and_resume_equals_uninterrupted(tmp_path, tuner, budget, opts):
     # the history on disk is the whole run's, and holds the killed run's batches unchanged
     full = (tmp_path / "run" / "history.jsonl").read_text().splitlines()
     ref_lines = (tmp_path / "ref" / "history.jsonl").read_text().splitlines()
+    # (the wall times differ, and with them each line's digest chain)
     strip = [json.loads(x) for x in full]
     for x in strip:
-        x.pop("time")
+        x.pop("time"), x.pop("chain")
     ref_strip = [json.loads(x) for x in ref_lines]
     for x in ref_strip:
-        x.pop("time")
+        x.pop("time"), x.pop("chain")
     assert strip == ref_strip and done >= 10
 
 
