@@ -102,6 +102,24 @@ class Loop:
         Cu[:, im] = block.Dy
         Du = np.zeros((S, 2))
         Du[:, 0] = block.Dr
+        A, B, Cy, Dy = self._plant_rows(Cu, Du)
+        A[:, npl:im, npl:im] = block.A
+        A[:, npl:im, im] = block.By
+        B[:, npl:im, 0] = block.Br
+        A[:, im, :] = Cy / self.tau_m
+        A[:, im, im] -= 1.0 / self.tau_m
+        B[:, im, :] = Dy / self.tau_m
+        return Batch(A, B, Cy, Dy, Cu, Du)
+
+    def _plant_rows(self, Cu: Array, Du: Array) -> tuple[Array, Array, Array, Array]:
+        """The closed loop's plant rows and outputs, given ``u = Cu z + Du w`` (S rows).
+
+        Returns A and B with the plant's rows filled in (the others zero), and ``y = Cy z +
+        Dy w``.
+        """
+        p = self.plant
+        S, n = Cu.shape
+        npl = p.n_states
         Cy = p.D * Cu
         Cy[:, :npl] += p.C
         Dy = p.D * Du
@@ -111,13 +129,7 @@ class Loop:
         A[:, :npl, :] += p.B[None, :, None] * Cu[:, None, :]
         B[:, :npl, :] = p.B[None, :, None] * Du[:, None, :]
         B[:, :npl, 1] += p.E
-        A[:, npl:im, npl:im] = block.A
-        A[:, npl:im, im] = block.By
-        B[:, npl:im, 0] = block.Br
-        A[:, im, :] = Cy / self.tau_m
-        A[:, im, im] -= 1.0 / self.tau_m
-        B[:, im, :] = Dy / self.tau_m
-        return Batch(A, B, Cy, Dy, Cu, Du)
+        return A, B, Cy, Dy
 
     def _closed_direct(self, block: Block) -> Batch:
         """The closed loop without a sensor lag (``ym = y``); states [plant, block].
@@ -137,15 +149,7 @@ class Loop:
         Cu[:, npl:] = k[:, None] * block.C
         Du = np.zeros((S, 2))
         Du[:, 0] = k * block.Dr
-        Cy = p.D * Cu
-        Cy[:, :npl] += p.C
-        Dy = p.D * Du
-        A = np.zeros((S, n, n))
-        B = np.zeros((S, n, 2))
-        A[:, :npl, :npl] = p.A
-        A[:, :npl, :] += p.B[None, :, None] * Cu[:, None, :]
-        B[:, :npl, :] = p.B[None, :, None] * Du[:, None, :]
-        B[:, :npl, 1] += p.E
+        A, B, Cy, Dy = self._plant_rows(Cu, Du)
         A[:, npl:, npl:] += block.A
         A[:, npl:, :] += block.By[:, :, None] * Cy[:, None, :]
         B[:, npl:, :] = block.By[:, :, None] * Dy[:, None, :]
