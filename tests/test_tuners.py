@@ -335,7 +335,7 @@ def test_trajectory_objectives_are_scored_in_bounded_chunks(monkeypatch):
 
     def peak_y(resp):
         seen.append(resp.size)
-        return np.nanmax(np.abs(resp.y), axis=1)
+        return np.max(np.abs(np.nan_to_num(resp.y)), axis=1)  # unstable rows: penalised anyway
 
     obj = Objective("peak", peak_y, trajectories=True)
     cfg = load(PAPER)
