@@ -206,3 +206,14 @@ def test_a_fifo_as_config_does_not_hang(tmp_path):
 def test_tmax_is_checked_before_anything_is_simulated(extra, message):
     code, out, err = run("simulate", str(PAPER), *extra)
     assert code == 2 and message in err and out == "", err
+
+
+def test_the_cli_lists_the_same_default_tuners_as_the_session():
+    from tuning import cli, session
+
+    assert cli.DEFAULT_TUNERS == session.DEFAULT_TUNERS
+
+
+def test_plugin_without_resume_is_refused():
+    code, _, err = run("tune", str(PAPER), "--plugin", "x:y")
+    assert code == 2 and "--plugin allows a resumed run's code" in err

@@ -12,6 +12,9 @@ from typing import Any
 from tuning.errors import ConfigError
 
 EXIT_BAD_INPUT = 2
+#: the tuners `tuning compare` runs unless told (kept equal to tuning.session.DEFAULT_TUNERS
+#: by a test; written out here so that --help imports nothing heavy)
+DEFAULT_TUNERS = ("ziegler-nichols", "tyreus-luyben", "random", "ga", "de", "bayes")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -129,7 +132,7 @@ def _parser() -> argparse.ArgumentParser:
         "--tuners",
         nargs="+",
         metavar="NAME",
-        help="default: ziegler-nichols tyreus-luyben random ga de bayes",
+        help=f"default: {' '.join(DEFAULT_TUNERS)}",
     )
     c.add_argument("--seeds", type=int, default=5, help="seeds per tuner (default 5)")
     c.add_argument("--budget", type=int, help="evaluations per run (default: the config's)")
@@ -238,6 +241,11 @@ def _tune(args: argparse.Namespace) -> int:
     from tuning.problem import WorkerError
 
     flags = dict(progress=True, handle_sigterm=True, n_jobs=args.jobs)
+    if args.plugin and not args.resume:
+        raise ConfigError(
+            "--plugin allows a resumed run's code; a new run takes --tuner/--objective "
+            "MODULE:NAME directly"
+        )
     if args.resume:
         given = [
             flag
