@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from tuning.config import Config, ControllerSpec, build, load
+from tuning.config import Config, ControllerSpec, apply_overrides, build, load
 from tuning.controllers import PID, Gains
 from tuning.errors import ConfigError
 from tuning.loop import Loop
@@ -120,11 +120,7 @@ def config_for(
     if isinstance(system, str | Path):
         cfg = load(system, overrides)
     elif isinstance(system, Config):
-        cfg = system
-        if overrides:
-            from tuning.config import apply_overrides
-
-            cfg = build(apply_overrides(cfg.data, overrides), cfg.source)
+        cfg = build(apply_overrides(system.data, overrides), system.source) if overrides else system
     else:
         if isinstance(system, Loop):
             loop, plant = system, system.plant
@@ -144,22 +140,13 @@ def config_for(
         }
         if not isinstance(scenario, Mapping):
             data["scenarios"] = {"step": step_scenario(loop)}
-        data = _with_overrides(data, overrides)
-        cfg = build(data, getattr(plant, "name", "plant"))
+        cfg = build(apply_overrides(data, overrides or []), getattr(plant, "name", "plant"))
     if isinstance(scenario, Mapping):
         data = dict(cfg.data)
         data["scenarios"] = dict(cfg.data.get("scenarios", {}), custom=dict(scenario))
         cfg = build(data, cfg.source)
         return cfg, "custom"
     return cfg, scenario
-
-
-def _with_overrides(data: dict[str, Any], overrides: list[str] | None) -> dict[str, Any]:
-    if not overrides:
-        return data
-    from tuning.config import apply_overrides
-
-    return apply_overrides(data, overrides)
 
 
 def tune(
