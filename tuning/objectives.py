@@ -16,9 +16,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from tuning.criteria import BY_NAME, INTEGRALS
 from tuning.errors import ConfigError
 from tuning.registry import Registry
 from tuning.simulation import CRITERIA, Response
+from tuning.units import SUSPENSION
 
 Array = NDArray[np.float64]
 
@@ -88,14 +90,14 @@ def register_objective(
     return deco
 
 
-def _criterion(key: str, summary: str) -> None:
+def _criterion(key: str) -> None:
+    c = BY_NAME[key]
+    summary = f"{c.meaning}, {SUSPENSION.of(key)} for the suspension"
     OBJECTIVES.add(key, Objective(key, lambda r, k=key: r[k], False, summary))
 
 
-_criterion("ise", "integral of squared error, ∫ e² dt (the paper's eq. 8), m²·s")
-_criterion("iae", "integral of absolute error, ∫ |e| dt, m·s")
-_criterion("itse", "integral of time-weighted squared error, ∫ t e² dt, m²·s²")
-_criterion("itae", "integral of time-weighted absolute error, ∫ t |e| dt, m·s²")
+for _key in INTEGRALS:
+    _criterion(_key)
 
 
 def weighted(weights: dict[str, float]) -> Objective:

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from tuning.controllers import Gains
+from tuning.criteria import BY_NAME, INTEGRALS
 from tuning.errors import ConfigError
 from tuning.files import ensure_dir
 from tuning.problem import PENALTY
@@ -122,6 +123,11 @@ def sig(x: float | None, digits: int = DIGITS) -> str:
 def _with_unit(label: str, unit: str) -> str:
     """A table header: ``"ISE m²·s"``, or the label alone for a dimensionless quantity."""
     return f"{label} {unit}" if unit else label
+
+
+def _headers(names: tuple[str, ...], units: Units) -> list[str]:
+    """Column headers of criteria, label and unit from `tuning.criteria`."""
+    return [_with_unit(BY_NAME[n].label, units.of(n)) for n in names]
 
 
 def _axis_label(name: str, unit: str) -> str:
@@ -248,23 +254,24 @@ def closed_loop_tables(
             _with_unit("Kc", units.kc),
             "τI s",
             "τD s",
-            "overshoot %",
-            "peak s",
-            "rise 10-90 s",
-            "rise to r s",
-            "settling ±5% s",
-            _with_unit("ss error", units.y),
+            *_headers(
+                (
+                    "overshoot",
+                    "peak_time",
+                    "rise_time",
+                    "rise_time_first",
+                    "settling_time",
+                    "steady_state_error",
+                ),
+                units,
+            ),
         ],
         rows1,
     )
     t2 = _table(
         [
             "controller",
-            _with_unit("ISE", units.of("ise")),
-            _with_unit("IAE", units.of("iae")),
-            _with_unit("ITSE", units.of("itse")),
-            _with_unit("ITAE", units.of("itae")),
-            _with_unit("max |u|", units.u),
+            *_headers(INTEGRALS + ("max_force",), units),
             "stable",
         ],
         rows2,
@@ -688,13 +695,8 @@ def _compact_table(rows: list[tuple[str, str, Gains | None, Response]], units: U
             _with_unit("Kc", units.kc),
             "τI s",
             "τD s",
-            "overshoot %",
-            "settling s",
-            _with_unit("ISE", units.of("ise")),
-            _with_unit("IAE", units.of("iae")),
-            _with_unit("ITSE", units.of("itse")),
-            _with_unit("ITAE", units.of("itae")),
-            _with_unit("max |u|", units.u),
+            *_headers(("overshoot", "settling_time"), units),
+            *_headers(INTEGRALS + ("max_force",), units),
             "stable",
         ],
         body,

@@ -21,6 +21,7 @@ from threadpoolctl import ThreadpoolController
 
 from tuning import _kernel as kern
 from tuning.controllers import IMC, PID, Block, structure_groups
+from tuning.criteria import NAMES
 from tuning.loop import Batch, Loop
 from tuning.scenario import Scenario
 
@@ -28,20 +29,8 @@ Array = NDArray[np.float64]
 
 Controller = PID | IMC
 
-#: criteria of a `Response`, in the order of the paper's Tables 4–5
-CRITERIA = (
-    "overshoot",
-    "peak_time",
-    "rise_time",
-    "rise_time_first",
-    "settling_time",
-    "steady_state_error",
-    "ise",
-    "iae",
-    "itse",
-    "itae",
-    "max_force",
-)
+#: criteria of a `Response`, in the order of the paper's Tables 4–5 (see `tuning.criteria`)
+CRITERIA = NAMES
 
 
 @dataclass(frozen=True)

@@ -47,31 +47,33 @@ class Units:
         return self.u
 
     def of(self, criterion: str) -> str:
-        """Unit of a criterion of `tuning.simulation.CRITERIA` (``"ise"`` → ``"m²·s"``)."""
-        y2 = f"{_group(self.y)}²" if self.y else ""
-        table = {
-            "overshoot": "%",
-            "peak_time": "s",
-            "rise_time": "s",
-            "rise_time_first": "s",
-            "settling_time": "s",
-            "steady_state_error": self.y,
-            "ise": _join(y2, "s"),
-            "iae": _join(_group(self.y), "s"),
-            "itse": _join(y2, "s²"),
-            "itae": _join(_group(self.y), "s²"),
-            "max_force": self.u,
-        }
-        return table.get(criterion, "")
+        """Unit of a criterion of `tuning.criteria` (``"ise"`` → ``"m²·s"``); "" if unknown."""
+        from tuning.criteria import BY_NAME
+
+        c = BY_NAME.get(criterion)
+        return "" if c is None else self.resolve(c.unit)
+
+    def resolve(self, unit: str) -> str:
+        """A unit written in terms of y and u (``"y²·s"``), in this loop's units (``"m²·s"``).
+
+        A dimensionless y (or u) drops out: ``"y²·s"`` becomes ``"s"``; a compound unit is
+        grouped where it is raised or multiplied: ``(N/m)²·s``.
+        """
+        if unit in ("y", "u"):
+            return getattr(self, unit)
+        factors = []
+        for part in unit.split("·"):
+            base = {"y": _group(self.y), "u": _group(self.u)}.get(part[:1])
+            if base is None:
+                factors.append(part)
+            elif base:
+                factors.append(base + part[1:])
+        return "·".join(factors)
 
 
 def _group(unit: str) -> str:
     """A unit that is a product or quotient in parentheses, so that it composes: (N/m)²."""
     return f"({unit})" if any(c in unit for c in "/·* ") or unit.endswith("²") else unit
-
-
-def _join(a: str, b: str) -> str:
-    return f"{a}·{b}" if a else b
 
 
 #: the paper's suspension: deflection Zs − Zus in m, actuator force in N

@@ -1,0 +1,57 @@
+"""The criteria of a closed-loop response, in one table.
+
+The simulator, the units, the objectives and the reports all read it, so that a criterion has
+one name, one label, one unit and one meaning. A unit is written in terms of the loop's output
+``y`` and control input ``u``, which `tuning.units` turns into ``m²·s`` for the suspension:
+``"y"``, ``"y²·s"``, ``"u"``, or a plain ``"s"``, ``"%"``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Criterion:
+    """One criterion of a `tuning.simulation.Response`.
+
+    Parameters
+    ----------
+    name : str
+        Its key in a response, in JSON and in objectives (``"ise"``).
+    label : str
+        Its column header in tables (``"ISE"``).
+    unit : str
+        Its unit in terms of y and u (``"y²·s"``).
+    meaning : str
+        One line: how it is computed.
+    """
+
+    name: str
+    label: str
+    unit: str
+    meaning: str
+
+
+#: in the order of the paper's Tables 4–5
+TABLE = (
+    Criterion("overshoot", "overshoot", "%", "(max y − r)/r, % of the set-point"),
+    Criterion("peak_time", "peak", "s", "time of the largest y"),
+    Criterion("rise_time", "rise 10-90", "s", "time from 10 % to 90 % of the set-point"),
+    Criterion("rise_time_first", "rise to r", "s", "time to first reach the set-point"),
+    Criterion("settling_time", "settling ±5%", "s", "time from which y stays within ±5 % of r"),
+    Criterion("steady_state_error", "ss error", "y", "r − y(∞) from the loop's static gain"),
+    Criterion("ise", "ISE", "y²·s", "integral of squared error, ∫ e² dt (the paper's eq. 8)"),
+    Criterion("iae", "IAE", "y·s", "integral of absolute error, ∫ |e| dt"),
+    Criterion("itse", "ITSE", "y²·s²", "integral of time-weighted squared error, ∫ t e² dt"),
+    Criterion("itae", "ITAE", "y·s²", "integral of time-weighted absolute error, ∫ t |e| dt"),
+    Criterion("max_force", "max |u|", "u", "largest |u|, the actuator's peak effort"),
+)
+
+#: the names, in table order
+NAMES = tuple(c.name for c in TABLE)
+
+BY_NAME = {c.name: c for c in TABLE}
+
+#: the integral criteria, which are also objectives of their own name
+INTEGRALS = ("ise", "iae", "itse", "itae")
