@@ -809,3 +809,91 @@ def test_compare_never_writes_through_a_planted_link(tmp_path):
     )
     assert r.returncode == 2 and "symbolic link" in r.stderr, r.stderr
     assert outside.read_text() == ""
+
+
+def _finished_run(tmp_path):
+    _unfinished_run(tmp_path)
+    r = run_cli("tune", "--resume", str(tmp_path), "--json", timeout=300)
+    assert r.returncode == 0, r.stderr
+    return json.loads(r.stdout)
+
+
+@pytest.mark.parametrize(
+    "edit",
+    [
+        lambda d: d.update(cost=float("inf"), gains={"kc": 5.0, "ti": None, "td": None}),
+        lambda d: d.update(objective="itae", n_penalised=0),
+        lambda d: d["gains"].update(kc=d["gains"]["kc"] * 2),
+    ],
+)
+def test_a_forged_finished_result_is_refused(tmp_path, edit):
+    # result.json continues its history's digest chain: any change to it is found
+    _finished_run(tmp_path)
+    path = tmp_path / "result.json"
+    d = json.loads(path.read_text())
+    edit(d)
+    path.write_text(json.dumps(d))
+    r = run_cli("tune", "--resume", str(tmp_path), timeout=120)
+    assert r.returncode == 2 and "does not match run.json" in r.stderr, r.stderr
+
+
+def test_run_files_with_other_hard_links_or_of_another_kind_are_refused(tmp_path):
+    import os
+
+    victim = tmp_path / "victim.txt"
+    victim.write_text("precious")
+    d = tmp_path / "run"
+    d.mkdir()
+    os.link(victim, d / "run.lock")
+    args = ["tune", str(PAPER), "--tuner", "random", "--budget", "16", *COMMON]
+    r = run_cli(*args, "--out", str(d), timeout=120)
+    assert r.returncode == 2 and "hard links" in r.stderr, r.stderr
+    assert victim.read_text() == "precious"
+    (d / "run.lock").unlink()
+    os.mkfifo(d / "run.lock")
+    r = run_cli(*args, "--out", str(d), timeout=120)
+    assert r.returncode == 2 and "not a regular file" in r.stderr, r.stderr
+
+
+def test_resume_of_a_missing_directory_creates_nothing(tmp_path):
+    import tuning
+
+    with pytest.raises(tuning.ConfigError, match="no run.json there"):
+        tuning.resume(tmp_path / "typo" / "deep")
+    assert not (tmp_path / "typo").exists()
+
+
+def test_an_edited_comparison_log_is_refused(tmp_path):
+    args = ["compare", str(PAPER), "--tuners", "random", "--seeds", "2", "--budget", "16"]
+    args += ["--jobs", "1", "--set", "scenarios.1.horizon=30.0", "--out", str(tmp_path)]
+    r = run_cli(*args, timeout=300)
+    assert r.returncode == 0, r.stderr
+    log = tmp_path / "cells.jsonl"
+    lines = log.read_text().splitlines(keepends=True)
+    rec = json.loads(lines[0])
+    rec["cost"] = 1e-12
+    for edited in (json.dumps(rec) + "\n", "[1, 2, 3]\n"):
+        log.write_text(edited + "".join(lines[1:]))
+        r = run_cli(*args, "--resume", timeout=300)
+        assert r.returncode == 2 and "line 1" in r.stderr and "internal" not in r.stderr, r.stderr
+
+
+def test_a_double_ctrl_c_still_saves_the_best_so_far(tmp_path):
+    p = tune(
+        str(PAPER),
+        "--tuner",
+        "random",
+        "--budget",
+        "100000",
+        *COMMON,
+        "--set",
+        "tuners.random.batch=200",
+        "--out",
+        str(tmp_path),
+    )
+    wait_lines(tmp_path / "history.jsonl", 3, p)
+    p.send_signal(signal.SIGINT)
+    p.send_signal(signal.SIGINT)  # at once, as a double Ctrl-C
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == 130 and "Traceback" not in err, err
+    assert json.loads((tmp_path / "result.json").read_text())["interrupted"] is True

@@ -42,8 +42,11 @@ META = {
 }
 
 
-def _digest(prev: str, record: dict[str, Any]) -> str:
-    """The chain value after ``record``: SHA-256 of the previous value and the record."""
+def digest(prev: str, record: dict[str, Any]) -> str:
+    """The chain value after ``record``: SHA-256 of the previous value and the record.
+
+    ``record``'s own ``chain`` key, if any, is left out.
+    """
     body = json.dumps({k: v for k, v in record.items() if k != "chain"}, sort_keys=True)
     return hashlib.sha256((prev + body).encode()).hexdigest()
 
@@ -178,7 +181,7 @@ class Checkpoint:
                     break
                 raise ConfigError(f"--resume: {path} line {i + 1} is corrupt") from None
             _check_batch(rec, f"--resume: {path} line {i + 1}")
-            chain = _digest(chain, rec)
+            chain = digest(chain, rec)
             if rec["chain"] != chain:
                 raise ConfigError(
                     f"--resume: {path} line {i + 1} does not follow from run.json and the lines "
@@ -203,7 +206,7 @@ class Checkpoint:
             "reason": h.reason[-1],
             "time": float(h.time[-1][0]) if len(h.time[-1]) else 0.0,
         }
-        self.chain = rec["chain"] = _digest(self.chain, rec)
+        self.chain = rec["chain"] = digest(self.chain, rec)
         append_line(self.history, json.dumps(rec) + "\n")
 
 

@@ -57,6 +57,22 @@ def read_text(path: Path, what: str, limit: int = MAX_READ) -> str:
         raise ConfigError(f"{what} {str(path)!r} is not UTF-8 text: {exc.reason}") from None
 
 
+def _own_file(fd: int, path: Path) -> None:
+    """Refuse a file that is not a regular file of its own (a FIFO, a directory, a hard link).
+
+    A hard link would make the run write into a file that also lives elsewhere (a directory
+    copied with ``cp -al``, say), and two such directories would share one lock.
+    """
+    info = os.fstat(fd)
+    if not stat.S_ISREG(info.st_mode):
+        raise ConfigError(f"{str(path)!r} is not a regular file; remove it")
+    if info.st_nlink > 1:
+        raise ConfigError(
+            f"{str(path)!r} has {info.st_nlink} hard links: a run writes only files of its own "
+            "(copy the directory without hard links, e.g. cp -r)"
+        )
+
+
 def ensure_dir(path: Path) -> Path:
     """Make ``path`` a directory (with its parents); a one-line ConfigError if it cannot be.
 
@@ -110,12 +126,19 @@ def append_line(path: Path, line: str) -> None:
     elsewhere (``O_NOFOLLOW`` refuses to open a link; the error is one line).
     """
     try:
-        fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT | os.O_NOFOLLOW, 0o666)
+        fd = os.open(
+            path, os.O_WRONLY | os.O_APPEND | os.O_CREAT | os.O_NOFOLLOW | os.O_NONBLOCK, 0o666
+        )
     except OSError as exc:
         raise ConfigError(
             f"cannot append to {str(path)!r}: {exc.strerror} (a run's files must be regular "
             "files in its directory, not links)"
         ) from None
+    try:
+        _own_file(fd, path)
+    except ConfigError:
+        os.close(fd)
+        raise
     with os.fdopen(fd, "a", encoding="utf-8") as f:
         f.write(line)
         f.flush()
@@ -136,8 +159,12 @@ def locked(directory: Path, what: str = "tuning tune") -> Iterator[None]:
     path = directory / LOCK
     if path.is_symlink():
         raise ConfigError(f"{path} is a symbolic link; a run directory holds regular files only")
-    fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o666)
     try:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_NONBLOCK, 0o666)
+    except OSError as exc:
+        raise ConfigError(f"cannot lock {str(path)!r}: {exc.strerror}") from None
+    try:
+        _own_file(fd, path)
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
@@ -161,8 +188,11 @@ def locked(directory: Path, what: str = "tuning tune") -> Iterator[None]:
             "command": what,
             "since": time.strftime("%Y-%m-%d %H:%M:%S"),
         }
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, json.dumps(info).encode(), 0)
+        try:
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, json.dumps(info).encode(), 0)
+        except OSError as exc:
+            raise ConfigError(f"cannot write {str(path)!r}: {exc.strerror}") from None
         yield
     finally:
         os.close(fd)  # releases the lock

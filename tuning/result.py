@@ -96,10 +96,20 @@ class Result:
         d["gains"] = self.gains.to_dict()
         return _json_safe(d)
 
-    def write(self, directory: Path) -> Path:
-        """Write ``result.json`` into ``directory`` atomically; returns its path."""
+    def write(self, directory: Path, after: str | None = None) -> Path:
+        """Write ``result.json`` into ``directory`` atomically; returns its path.
+
+        ``after``: the digest chain of the run's history (`tuning.checkpoint`), which the
+        result then continues (``"chain"``), so that a result that was changed or comes from
+        another run is found on ``--resume``.
+        """
+        d = self.to_dict()
+        if after is not None:
+            from tuning.checkpoint import digest
+
+            d["chain"] = digest(after, d)
         path = Path(directory) / "result.json"
-        write_atomic(path, json.dumps(self.to_dict(), indent=1))
+        write_atomic(path, json.dumps(d, indent=1))
         return path
 
     @classmethod

@@ -15,8 +15,8 @@ far: it is written to the run's directory, and `RunInterrupted` carries it to th
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import json
-import math
 import signal
 import time
 import warnings
@@ -25,7 +25,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from tuning.checkpoint import Checkpoint, replay_batches
+from tuning.checkpoint import Checkpoint, digest, replay_batches
 from tuning.config import Config, build
 from tuning.errors import ConfigError
 from tuning.files import append_line, locked, read_text, write_atomic
@@ -72,11 +72,24 @@ class RunInterrupted(KeyboardInterrupt):
         self.budget = budget
 
 
-def _on_sigterm(signum: int, frame: Any) -> None:
-    # one SIGTERM stops the run; those that follow (timeout(1) signals the whole group,
-    # systemd repeats) are ignored until the best so far is saved and the handler restored
-    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+def _on_signal(signum: int, frame: Any) -> None:
+    # one SIGINT or SIGTERM stops the run; those that follow (a double Ctrl-C, timeout(1)
+    # signalling the whole group, systemd repeating) are ignored while the best so far is saved
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, signal.SIG_IGN)
+    if signum == signal.SIGINT:
+        raise KeyboardInterrupt
     raise SignalError(128 + signum)
+
+
+def _take_signals() -> dict[int, Any]:
+    """SIGINT and SIGTERM handled by `_on_signal`; returns the handlers they had."""
+    return {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+
+
+def _give_back(previous: dict[int, Any]) -> None:
+    for s, handler in previous.items():
+        signal.signal(s, handler)
 
 
 @contextlib.contextmanager
@@ -203,6 +216,10 @@ def resume(
     resumed run never imports code that only its directory names.
     """
     directory = Path(directory)
+    if not (directory / "run.json").is_file():  # before the lock, which would create DIR
+        raise ConfigError(
+            f"--resume {str(directory)!r}: no run.json there (a run writes it with --out DIR)"
+        )
     done = finished_run(directory)
     if done is not None:
         return done
@@ -222,21 +239,19 @@ def finished_run(directory: Path) -> Result | None:
     """The finished run in ``directory`` with its loop, checked against its checkpoint.
 
     None if the run did not finish. Nothing is written. ``result.json`` must agree with
-    ``run.json`` (tuner, seed, config) and with the history its digest chain protects (the
-    number of evaluations, and the gains with their cost); else a one-line ConfigError.
+    ``run.json`` (tuner, seed, config) and continue the digest chain of its history (so that
+    any change to it, or a result of another run, is found); else a one-line ConfigError.
     """
     done = finished(directory)
     if done is None:
         return None
     cfg, ckpt, batches = load_run(directory, repair=False)
     meta = ckpt.meta
-    n = sum(len(b["K"]) for b in batches)
-    row = done.gains.as_row().tolist()
-    recorded = {(tuple(k), c) for b in batches for k, c in zip(b["K"], b["cost"], strict=True)}
+    raw = json.loads(read_text(Path(directory) / "result.json", "result file"))
     if (
         (done.tuner, done.seed, done.config_digest) != (meta["tuner"], meta["seed"], cfg.digest)
-        or done.n_evals != n
-        or (math.isfinite(done.cost) and (tuple(row), done.cost) not in recorded)
+        or done.n_evals != sum(len(b["K"]) for b in batches)
+        or raw.get("chain") != digest(ckpt.chain, raw)
     ):
         raise ConfigError(
             f"--resume {str(directory)!r}: the finished result.json does not match run.json "
@@ -255,7 +270,14 @@ def code_references(meta: dict[str, Any]) -> list[str]:
 
 def _allowed(directory: Path, meta: dict[str, Any], plugins: Iterable[str]) -> None:
     """Refuse to import code that only a run directory names (it may have been edited)."""
-    missing = [r for r in code_references(meta) if r not in set(plugins)]
+    named = code_references(meta)
+    extra = [p for p in plugins if p not in named]
+    if extra:
+        warnings.warn(
+            f"--plugin {', '.join(extra)}: the run names no such code; nothing was imported for it",
+            stacklevel=3,
+        )
+    missing = [r for r in named if r not in set(plugins)]
     if missing:
         flags = " ".join(f"--plugin {r}" for r in missing)
         raise ConfigError(
@@ -302,14 +324,14 @@ def _run(
     if bar is not None:
         problem.listeners.append(bar)
     seed = meta["seed"]
-    previous = signal.signal(signal.SIGTERM, _on_sigterm) if handle_sigterm else None
+    previous = _take_signals() if handle_sigterm else None
     t0 = time.perf_counter()
     stopping = False
     try:
         result = run_tuner(tuner, problem, seed, config_digest=cfg.digest, name=name)
     except (KeyboardInterrupt, SignalError) as exc:
         code = exc.code if isinstance(exc, SignalError) else 130
-        stopping = isinstance(exc, SignalError)
+        stopping = previous is not None  # the process is on its way out
         wall = time.perf_counter() - t0
         with _shielded():  # a second signal (timeout, systemd) must not cut the save short
             stopped = _interrupted(problem, name, seed, cfg, wall, save_to, code)
@@ -321,11 +343,11 @@ def _run(
         if bar is not None:
             bar.close()
         if previous is not None and not stopping:
-            # (after a SIGTERM the process is on its way out: later ones stay ignored)
-            signal.signal(signal.SIGTERM, previous)
+            # (after a signal the process is on its way out: later ones stay ignored)
+            _give_back(previous)
     result = replace(result, loop=cfg.loop)
     if ckpt is not None:
-        result.write(ckpt.directory)
+        result.write(ckpt.directory, after=ckpt.chain)
     return result
 
 
@@ -364,6 +386,39 @@ class CompareInterrupted(KeyboardInterrupt):
         self.code = code
         self.done = done
         self.total = total
+
+
+#: what a line of cells.jsonl holds (a run of a comparison), and of which type
+_CELL = {
+    "tuner": str,
+    "seed": int,
+    "scenario": str,
+    "objective": str,
+    "gains": dict,
+    "n_evals": int,
+    "wall_time_s": (int, float),
+    "trace_cost": list,
+    "trace_time": list,
+    "structure": dict,
+    "chain": str,
+}
+
+
+def _check_cell(rec: Any, chain: str, where: str) -> str:
+    """Check one finished run of a comparison's log; returns the chain after it."""
+    if not isinstance(rec, dict):
+        raise ConfigError(f"{where}: not a JSON object; the log was edited or is corrupt")
+    for key, kind in _CELL.items():
+        value = rec.get(key)
+        if value is None or isinstance(value, bool) or not isinstance(value, kind):
+            raise ConfigError(f"{where}: {key!r} is missing or of the wrong type ({value!r:.40})")
+    after = digest(chain, rec)
+    if rec["chain"] != after:
+        raise ConfigError(
+            f"{where} does not follow from this comparison (config, budget) and the lines before "
+            "it: the log was changed or belongs to another comparison; start without --resume"
+        )
+    return after
 
 
 #: the tuners a comparison runs unless told otherwise
@@ -415,6 +470,8 @@ def compare(
         cells = plan_cells(tuners, seeds, scenarios, objectives)
         log = out / "cells.jsonl" if out else None
         done_records: dict[tuple, dict] = {}
+        # the log's digest chain starts from what the comparison is: its config and budget
+        chain = hashlib.sha256(f"{cfg.digest}:{budget}".encode()).hexdigest()
         if log is not None and log.is_symlink():
             raise ConfigError(f"{log} is a symbolic link; a comparison writes regular files only")
         if resume:
@@ -422,32 +479,41 @@ def compare(
                 raise ConfigError(
                     "--resume needs the --out DIR of an earlier compare (DIR/cells.jsonl)"
                 )
-            for line in read_text(log, "comparison log").splitlines():
+            lines = read_text(log, "comparison log").split("\n")
+            for i, line in enumerate(lines):
+                if not line:
+                    continue
                 try:
                     rec = json.loads(line)
                 except ValueError:
-                    continue  # torn by a crash: that cell runs again
-                if rec.get("budget") == budget and rec.get("config_digest") == cfg.digest:
-                    done_records[cell_key(rec)] = rec
+                    if i == len(lines) - 1:
+                        break  # torn by a crash mid-write: that cell runs again
+                    raise ConfigError(f"--resume: {log} line {i + 1} is not JSON") from None
+                chain = _check_cell(rec, chain, f"--resume: {log} line {i + 1}")
+                done_records[cell_key(rec)] = rec
         elif log is not None:
             write_atomic(log, "")
+            (out / "compare.json").unlink(missing_ok=True)  # the old comparison's
         todo = [c for c in cells if cell_key(c) not in done_records]
         finished_now: list[dict] = []
 
         def on_done(done: int, total: int, rec: dict) -> None:
+            nonlocal chain
             finished_now.append(rec)
             if log is not None:
-                append_line(
-                    log, json.dumps(dict(rec, budget=budget, config_digest=cfg.digest)) + "\n"
-                )
+                line = dict(rec, budget=budget, config_digest=cfg.digest)
+                chain = line["chain"] = digest(chain, line)
+                append_line(log, json.dumps(line) + "\n")
             if on_progress is not None:
                 on_progress(done + len(done_records), len(cells))
 
-        previous = signal.signal(signal.SIGTERM, _on_sigterm) if handle_sigterm else None
+        previous = _take_signals() if handle_sigterm else None
+        stopping = False
         try:
             run_cells(cfg.data, todo, budget, jobs, on_done)
         except (KeyboardInterrupt, SignalError) as exc:
             code = exc.code if isinstance(exc, SignalError) else 130
+            stopping = previous is not None
             target = out or interrupted_to
             partial = list(done_records.values()) + finished_now
             doc = {
@@ -463,8 +529,8 @@ def compare(
                     write_atomic(path, json.dumps(doc, indent=1))
             raise CompareInterrupted(doc, path, code, len(partial), len(cells)) from None
         finally:
-            if previous is not None:
-                signal.signal(signal.SIGTERM, previous)
+            if previous is not None and not stopping:
+                _give_back(previous)
         by_key = {**done_records, **{cell_key(r): r for r in finished_now}}
         records = [by_key[cell_key(c)] for c in cells]
         doc = {
