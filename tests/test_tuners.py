@@ -326,8 +326,8 @@ def test_a_config_error_inside_a_library_stays_one_line(monkeypatch):
 
 def test_trajectory_objectives_are_scored_in_bounded_chunks(monkeypatch):
     # an objective reading y and u at a batch of 64 on a 30,001-sample scenario would hold
-    # 64 · 30,001 · 16 B = 31 MB; with the limit at 4 MB it is scored 8 candidates at a time,
-    # to the same costs
+    # 64 · 30,001 · 16 B = 31 MB; with the limit at 16 candidates' worth (7.7 MB) it is scored
+    # 16 at a time, to the same costs
     import tuning.problem as problem_module
     from tuning.objectives import Objective
 
@@ -339,7 +339,9 @@ def test_trajectory_objectives_are_scored_in_bounded_chunks(monkeypatch):
 
     obj = Objective("peak", peak_y, trajectories=True)
     cfg = load(PAPER)
-    K = Bounds.from_ultimate(1.971e7, 2.85).from_unit(np.random.default_rng(0).random((64, 3)))
+    # near the ISE optimum (19,539 N/m, 40.76 s, 6.79 s): all 64 loops stable, so every chunk
+    # and the whole batch are stepped in full 16-lane blocks
+    K = np.array([19539.0, 40.76, 6.79]) * np.random.default_rng(0).uniform(0.9, 1.1, (64, 3))
 
     def costs(limit):
         monkeypatch.setattr(problem_module, "TRAJECTORY_BYTES", limit)
@@ -348,8 +350,8 @@ def test_trajectory_objectives_are_scored_in_bounded_chunks(monkeypatch):
 
     whole = costs(1 << 40)
     seen.clear()
-    chunked = costs(4 << 20)
-    assert max(seen) == (4 << 20) // (16 * 30001) and sum(seen) == 64
-    # the same candidates, the same arithmetic per candidate (one BLAS thread, block widths
-    # that do not change a lane's operations): equal to rounding of the kernel's block width
-    np.testing.assert_allclose(chunked, whole, rtol=1e-12)
+    chunked = costs(16 * 16 * 30001)
+    assert seen == [16, 16, 16, 16] and np.all(whole < 1e10)  # none penalised (unstable)
+    # exact: chunks of 16 run the same 16-lane kernel as the whole batch does, on the same
+    # data, with one BLAS thread, in one process — the same floating-point operations
+    np.testing.assert_array_equal(chunked, whole)
