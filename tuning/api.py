@@ -52,12 +52,10 @@ def step_scenario(loop: Loop | Any) -> dict[str, Any]:
     significant digits: about ten ultimate periods, enough for a PI to settle.
     For ``1/(s+1)^3``: Pu = 3.628 s, τ = 0.577 s, dt = 0.01 s, horizon 35 s.
     """
-    from tuning.tuners import ultimate_point
-
     if not isinstance(loop, Loop):
         loop = Loop(loop.linear_plant() if isinstance(loop, QuarterCar) else loop, None, None)
     try:
-        _, pu = ultimate_point(loop)
+        _, pu = loop.ultimate_point()
         tau = pu / (2 * np.pi)
     except ConfigError:
         poles = np.roots(loop.path().den)

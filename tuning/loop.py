@@ -88,6 +88,29 @@ class Loop:
                 den = np.polymul(den, [tau, 1.0])
         return TransferFunction(gp.num.copy(), np.asarray(den, dtype=float))
 
+    def ultimate_point(self) -> tuple[float, float]:
+        """Ultimate gain Ku (units of u per unit of y) and period Pu (s) of the path Gv·Gp·Gm.
+
+        The gain margin and its phase-crossover frequency, from python-control's `margin`
+        (the paper finds Kcr ≈ 1.9·10⁷ and Pcr = 2.85 s by root locus). A property of the
+        loop: the rule tuners, the default bounds and the default step all start from it.
+
+        Raises
+        ------
+        ConfigError
+            If the phase never crosses −180° (no finite ultimate gain).
+        """
+        import control as ct
+
+        path = self.path()
+        gm, _, wcg, _ = ct.margin(ct.tf(path.num, path.den))
+        if not (np.isfinite(gm) and np.isfinite(wcg) and gm > 0 and wcg > 0):
+            raise ConfigError(
+                "the loop has no finite ultimate gain (its phase never crosses -180°): "
+                "the Ziegler-Nichols and Tyreus-Luyben rules do not apply; use an optimiser"
+            )
+        return float(gm), float(2 * np.pi / wcg)
+
     def closed(self, block: Block) -> Batch:
         """The closed loop for every candidate of a block; states [plant, block, sensor]."""
         if self.tau_m is None:

@@ -11,7 +11,6 @@ from tuning.errors import ConfigError
 from tuning.objectives import resolve as resolve_objective
 from tuning.problem import Bounds, Problem
 from tuning.result import Result
-from tuning.tuners import ultimate_point
 
 
 def run_tuner(
@@ -142,7 +141,7 @@ def bounds_for(loop, overrides: dict | None = None) -> Bounds:
     """
     overrides = dict(overrides or {})
     try:
-        ku, pu = ultimate_point(loop)
+        ku, pu = loop.ultimate_point()
         base = Bounds.from_ultimate(ku, pu)
         kc, ti, td = base.kc, base.ti, base.td
     except ConfigError:

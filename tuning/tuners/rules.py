@@ -5,7 +5,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import ClassVar, Literal
 
-import control as ct
 import numpy as np
 
 from tuning.controllers import Gains
@@ -15,19 +14,8 @@ from tuning.tuners._base import register_tuner
 
 
 def ultimate_point(loop: Loop) -> tuple[float, float]:
-    """Ultimate gain Ku (N/m) and period Pu (s) of the path Gv·Gp·Gm.
-
-    The gain margin and its phase-crossover frequency, from python-control's `margin`; the
-    paper finds Kcr ≈ 1.9·10⁷ and Pcr = 2.85 s by root locus.
-    """
-    path = loop.path()
-    gm, _, wcg, _ = ct.margin(ct.tf(path.num, path.den))
-    if not (np.isfinite(gm) and np.isfinite(wcg) and gm > 0 and wcg > 0):
-        raise ConfigError(
-            "the loop has no finite ultimate gain (its phase never crosses -180°): "
-            "the Ziegler-Nichols and Tyreus-Luyben rules do not apply; use an optimiser"
-        )
-    return float(gm), float(2 * np.pi / wcg)
+    """Ultimate gain Ku and period Pu (s) of a loop: `Loop.ultimate_point`."""
+    return loop.ultimate_point()
 
 
 # rule tables: (Kc/Ku, τI/Pu, τD/Pu); None where the action is absent
