@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from tuning.errors import ConfigError
-from tuning.files import append_line, ensure_dir, read_text, write_atomic
+from tuning.files import append_line, ensure_dir, read_json_lines, read_text, write_atomic
 
 FORMAT = 2  # 2: every history line carries the digest chain
 
@@ -169,27 +169,18 @@ class Checkpoint:
         chain = _origin(meta)
         batches = []
         path = directory / "history.jsonl"
-        text = read_text(path, "history file") if path.exists() else ""
-        lines = text.split("\n")
-        for i, line in enumerate(lines):
-            if not line:
-                continue
-            try:
-                rec = json.loads(line)
-            except ValueError:
-                if i == len(lines) - 1:  # torn by a crash mid-write: the batch in flight
-                    break
-                raise ConfigError(f"--resume: {path} line {i + 1} is corrupt") from None
-            _check_batch(rec, f"--resume: {path} line {i + 1}")
+        records, torn = read_json_lines(path, "history file")  # a torn line: the batch in flight
+        for i, rec in records:
+            _check_batch(rec, f"--resume: {path} line {i}")
             chain = digest(chain, rec)
             if rec["chain"] != chain:
                 raise ConfigError(
-                    f"--resume: {path} line {i + 1} does not follow from run.json and the lines "
+                    f"--resume: {path} line {i} does not follow from run.json and the lines "
                     "before it (its digest chain breaks there: the run or its history was "
                     "changed); start a new run"
                 )
             batches.append(rec)
-        if repair and text and not text.endswith("\n"):
+        if repair and torn:
             # keep the file consistent with what we replay: drop the torn tail
             write_atomic(path, "".join(json.dumps(b) + "\n" for b in batches))
         return cls(directory, meta, chain), batches

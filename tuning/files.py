@@ -19,6 +19,7 @@ import tempfile
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 from tuning.errors import ConfigError
 
@@ -55,6 +56,29 @@ def read_text(path: Path, what: str, limit: int = MAX_READ) -> str:
         return data.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise ConfigError(f"{what} {str(path)!r} is not UTF-8 text: {exc.reason}") from None
+
+
+def read_json_lines(path: Path, what: str) -> tuple[list[tuple[int, Any]], bool]:
+    """The records of a JSON-lines log with their line numbers (from 1), and whether it is torn.
+
+    Torn: the file ends without a newline (a write cut short). A last line that is not JSON is
+    the one a crash tore mid-write: dropped. Any other line that is not JSON is a one-line
+    ConfigError. A missing file holds no records.
+    """
+    path = Path(path)
+    text = read_text(path, what) if path.exists() else ""
+    lines = text.split("\n")
+    records = []
+    for i, line in enumerate(lines):
+        if not line:
+            continue
+        try:
+            records.append((i + 1, json.loads(line)))
+        except ValueError:
+            if i == len(lines) - 1:
+                break
+            raise ConfigError(f"--resume: {path} line {i + 1} is not JSON (corrupt)") from None
+    return records, bool(text) and not text.endswith("\n")
 
 
 def _own_file(fd: int, path: Path) -> None:

@@ -28,7 +28,7 @@ from typing import Any
 from tuning.checkpoint import Checkpoint, digest, replay_batches
 from tuning.config import Config, build
 from tuning.errors import ConfigError
-from tuning.files import append_line, locked, read_text, write_atomic
+from tuning.files import append_line, locked, read_json_lines, read_text, write_atomic
 from tuning.problem import Problem, WorkerError
 from tuning.result import Result
 from tuning.run import problem_from_config, result_from, run_tuner
@@ -479,17 +479,9 @@ def compare(
                 raise ConfigError(
                     "--resume needs the --out DIR of an earlier compare (DIR/cells.jsonl)"
                 )
-            lines = read_text(log, "comparison log").split("\n")
-            for i, line in enumerate(lines):
-                if not line:
-                    continue
-                try:
-                    rec = json.loads(line)
-                except ValueError:
-                    if i == len(lines) - 1:
-                        break  # torn by a crash mid-write: that cell runs again
-                    raise ConfigError(f"--resume: {log} line {i + 1} is not JSON") from None
-                chain = _check_cell(rec, chain, f"--resume: {log} line {i + 1}")
+            # (a line torn by a crash mid-write is dropped: that cell runs again)
+            for i, rec in read_json_lines(log, "comparison log")[0]:
+                chain = _check_cell(rec, chain, f"--resume: {log} line {i}")
                 done_records[cell_key(rec)] = rec
         elif log is not None:
             write_atomic(log, "")
