@@ -247,9 +247,13 @@ def test_convergence_plots_the_gap_to_the_best_known_cost(tmp_path, figures):
     assert ax1.get_xlabel() == "evaluations" and ax2.get_xlabel() == "wall time, s"
     assert "m²·s" in ax1.figure.texts[0].get_text()  # the ISE's unit, with the best cost
     # expected by hand: best known 1.0; relative gaps of a: 3, 1, 0.5, then 0, drawn at a third
-    # of the smallest positive gap (b's 0.2); the operands are O(1): 1e-12 relative
+    # of the smallest positive gap (b's 0.2). The worst is that last one: 1.2 − 1.0 cancels, so
+    # the representation error of 1.2 (u · 1.2) becomes 6u relative to 0.2; with the roundings
+    # of the subtraction, the divisions and of 0.2 / 3 itself, under 10u = 5 eps. 16 eps holds
     (a,) = [line for line in ax1.get_lines() if line.get_label() == "a"]
-    assert np.allclose(a.get_ydata(), [3.0, 1.0, 0.5, 0.2 / 3], rtol=1e-12, atol=0)
+    np.testing.assert_allclose(
+        a.get_ydata(), [3.0, 1.0, 0.5, 0.2 / 3], rtol=16 * np.finfo(float).eps
+    )
 
 
 def test_a_run_without_a_stable_candidate_yet_is_not_in_the_median():
