@@ -224,6 +224,17 @@ def _parts(variant: Variant) -> tuple[ModuleType, str, tuple]:
     return _module(n, block, *rest), name, sig
 
 
+def load(todo: Iterable[Variant]) -> None:
+    """Compile or load the variants ``todo`` in this process now (waiting for a lock's holder).
+
+    Called before worker processes are forked (`tuning.simulation._shared`), so that they
+    inherit the loaded code instead of each loading it again (numba's first load in a
+    process costs about 0.2 s, and in a child just forked, more).
+    """
+    for variant in todo:
+        _ensure(variant, wait=True)
+
+
 def _function(variant: Variant) -> Callable[..., None]:
     module, name, _ = _parts(variant)
     _ensure(variant, wait=True)

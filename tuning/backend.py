@@ -75,6 +75,11 @@ def local_pool(n: int) -> ProcessPoolExecutor | None:
     return pool
 
 
+def started(pool: Executor) -> bool:
+    """Whether the worker processes of a pool of `local_pool` have been forked yet."""
+    return bool(getattr(pool, "_processes", None))
+
+
 def submit(pool: Executor, fn: Callable[..., Any], *args: Any) -> Any:
     """``pool.submit(fn, *args)``, without Python 3.12's warning about forking with threads.
 

@@ -719,6 +719,8 @@ def _shared(
 
     n = len(parts) - 1
     pool = backend.local_pool(n)
+    if pool is not None and not backend.started(pool):
+        _load_kernels(*args, len(parts[1]))  # before the fork: the workers inherit them
     if pool is None:
         pool = _warm_loky(args, K, parts)
         if pool is None:  # not warm yet: all here
@@ -739,6 +741,19 @@ def _shared(
         # in the middle of a long chunk); the next batch forks new ones
         backend.drop_local_pool(n)
         raise
+
+
+def _load_kernels(loop: Loop, scenario: Scenario, controller: Controller, batch: int) -> None:
+    """Load in this process the kernel variants chunks of ``batch`` candidates will use.
+
+    A failure here is not an error: the variant is then loaded where it is first used.
+    """
+    try:
+        kern.load(
+            kern.variants(loop, tuned=controller, batch=batch, m=len(_columns(scenario)))
+        )
+    except Exception:  # noqa: BLE001  (an optimisation: the chunk loads what it needs)
+        pass
 
 
 def _warm_loky(args: tuple[Loop, Scenario, Controller], K: Array, parts: list[Array]) -> Any | None:

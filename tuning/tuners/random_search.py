@@ -19,10 +19,14 @@ class RandomSearch:
     Parameters
     ----------
     batch : int
-        Candidates per `evaluate` call.
+        Candidates per `evaluate` call. The draws do not depend on it (one stream, drawn in
+        order), only the checkpoints' spacing and the overhead per call do: 1,024 rather
+        than 256 made ``tuning tune configs/paper.toml --tuner random --budget 20000`` 1.35×
+        as fast on two processes (1.81 s against 2.44 s; each batch splits into one chunk per
+        process and waits for the slowest) and 1.13× on one.
     """
 
-    batch: int = 256
+    batch: int = 1024
 
     def __post_init__(self) -> None:
         if not (isinstance(self.batch, int) and self.batch >= 1):
