@@ -749,9 +749,7 @@ def _load_kernels(loop: Loop, scenario: Scenario, controller: Controller, batch:
     A failure here is not an error: the variant is then loaded where it is first used.
     """
     try:
-        kern.load(
-            kern.variants(loop, tuned=controller, batch=batch, m=len(_columns(scenario)))
-        )
+        kern.load(kern.variants(loop, tuned=controller, batch=batch, m=len(_columns(scenario))))
     except Exception:  # noqa: BLE001  (an optimisation: the chunk loads what it needs)
         pass
 
