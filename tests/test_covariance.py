@@ -159,14 +159,14 @@ def test_exact_criteria_are_the_limit_of_the_kernels_trapezoid(paper):
     ((idx, batch),) = batches(loop, PID(), TABLE3_PIDS)
     exact = quadratic_criteria(batch, sc)
     T, r0 = sc.horizon, 0.05
-    d, resp = {}, {}
+    d, resp, rounds = {}, {}, {}
     for h in (0.005, 0.01):
         resp[h] = simulate(loop, replace(sc, dt=h), PID(), TABLE3_PIDS, trajectories=True)
         d[h] = {k: resp[h][k] - exact[k] for k in ("ise", "itse")}
         # rounding of the kernel: K sequential sums and the states' propagation, ≤ K·n·eps
         # relative (K steps, n states)
         K, n = sc.horizon / h, batch.A.shape[1]
-        rounding = {k: K * n * EPS * exact[k] for k in ("ise", "itse")}
+        rounding = rounds[h] = {k: K * n * EPS * exact[k] for k in ("ise", "itse")}
         # the trapezoid rule's bound |T_h − I| ≤ (T/12) h² max|f″|, f = e² and t e²; f″ from
         # the second differences of the samples (each one a value of f″, mean-value theorem)
         e = r0 - resp[h].y  # the set-point is r0 throughout
@@ -176,7 +176,8 @@ def test_exact_criteria_are_the_limit_of_the_kernels_trapezoid(paper):
             assert np.all(np.abs(d[h][key]) <= T / 12 * h**2 * f2 + rounding[key])
     # ITSE: the error is a h² + b h⁴ + O(h⁶) with a, b computed (euler_maclaurin_itse); the
     # ratio of the errors at 2h and h is 4 (1 + 4 β h²) / (1 + β h²), β = b / a, to O(h⁴):
-    # asserted within the size of its h² correction (the asymptotic regime)
+    # asserted within the size of its h² correction (the asymptotic regime), plus what the
+    # rounding of the two differences (≤ rounds[h] each) moves their ratio by
     y = resp[0.005].y
     e_T, de_T = r0 - y[:, -1], -(y[:, -1] - y[:, -2]) / 0.005
     a, b = euler_maclaurin_itse(batch, r0, np.array([r0, 0, 0, 0]), T, e_T, de_T)
@@ -184,9 +185,11 @@ def test_exact_criteria_are_the_limit_of_the_kernels_trapezoid(paper):
     beta = b / a
     predicted = 4 * (1 + 4 * beta * h * h) / (1 + beta * h * h)
     ratio = d[0.01]["itse"] / d[0.005]["itse"]
-    assert np.all(np.abs(ratio - predicted) <= np.abs(predicted - 4))
-    assert d[0.005]["itse"] == pytest.approx(
-        a * h**2 + b * h**4, rel=float(np.max(np.abs(beta * h * h)))
+    moved = np.abs(ratio) * sum(rounds[h]["itse"] / np.abs(d[h]["itse"]) for h in (0.005, 0.01))
+    assert np.all(np.abs(ratio - predicted) <= np.abs(predicted - 4) + moved)
+    assert np.all(
+        np.abs(d[0.005]["itse"] - (a * h**2 + b * h**4))
+        <= np.max(np.abs(beta * h * h)) * np.abs(a * h**2 + b * h**4) + rounds[0.005]["itse"]
     )
     # ISE: f′(0) = 2 e ė = 0 and f′(T) ≈ 0 here, so the h² term vanishes and the error
     # shrinks as h⁴ (faster than h²): f‴(0) = 2 e(0) e‴(0), e‴(0) = −Cy A² B w0, the h⁴

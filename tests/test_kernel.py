@@ -492,7 +492,7 @@ def test_wide_and_narrow_blocks_give_the_same_batch():
 
 def test_variants_are_tagged(paper):
     found = kern.variants(paper.loop, tuned=paper.tuning.structure, extra=[("sampled", 5, 16)])
-    assert found[0][0] == "linear" and found[0][3] == 2
+    assert found[0][0] == "modal" and found[0][3] == 2  # the paper's loops have modal forms
     assert found[-1] == ("sampled", 5, 16)
     assert kern._unspec(kern._spec(found[0])) == found[0]
 
@@ -508,6 +508,6 @@ def test_variants_of_the_sampled_path(paper):
     ctl = [(c.controller, c.gains) for c in paper.controllers.values()]
     found = kern.variants(loop, ctl, tuned=paper.tuning.structure, batch=256)
     assert found == [("sampled", 6, 16), ("sampled", 6, 1)]
-    # the linear loop keeps its linear variants, none sampled
+    # the linear loop keeps its linear variants (modal or dense), none sampled
     tuned = paper.tuning.structure
-    assert all(v[0] == "linear" for v in kern.variants(paper.loop, ctl, tuned=tuned))
+    assert all(v[0] in ("linear", "modal") for v in kern.variants(paper.loop, ctl, tuned=tuned))

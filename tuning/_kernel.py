@@ -12,10 +12,12 @@ for every candidate and is given once, (n, n)). The state dimension is a compile
 each variant, so that the short loops over states unroll: about 4× faster than a kernel with
 the dimension known only at run time (measured while writing it: 1,500 against 5,900
 candidates/s for the state update alone, one core). A variant is a tagged tuple,
-``("linear", n, B, M)`` (M input columns) or ``("sampled", n, B)``; its module is a copy of
-``_step.py`` with the constants N, B, M replaced (the sampled kernel lives in the M = 2
-copy), written to ``$TUNING_CACHE_DIR`` (default ``~/.cache/tuning``) and compiled by numba
-with ``cache=True``: once per machine, not per process.
+``("linear", n, B, M)`` (M input columns; the dense form), ``("modal", n, B, M)`` (the same
+kernel stepping a loop's modal form, `tuning.modal`, 1.6× as fast) or ``("sampled", n, B)``;
+its module is a copy of ``_step.py`` with the constants N, B, M, MODAL replaced (the sampled
+kernel lives in the M = 2 copy), written to ``$TUNING_CACHE_DIR`` (default
+``~/.cache/tuning``) and compiled by numba with ``cache=True``: once per machine, not per
+process.
 
 A cold cache costs about 1.4 s of compiling per variant on the development machine (numba's
 typing and lowering about 0.8 s, LLVM about 0.6 s; the first compile of a process about 0.5 s
@@ -53,6 +55,7 @@ from pathlib import Path
 from types import ModuleType
 from typing import Any
 
+import numpy as np
 from numba import types as nbt
 from numba.core import event as nb_event
 
@@ -130,10 +133,11 @@ SIGNATURE_SAMPLED = (
 #: the function of `tuning._step` and its signature, per kind of variant
 KINDS = {
     "linear": ("step_batch", SIGNATURE),
+    "modal": ("step_batch", SIGNATURE),
     "sampled": ("step_sampled", SIGNATURE_SAMPLED),
 }
 
-#: a variant: ("linear", n, block, m) or ("sampled", n, block)
+#: a variant: ("linear", n, block, m), ("modal", n, block, m) or ("sampled", n, block)
 Variant = tuple
 
 #: compile time of one variant, s, for the estimate on stderr (measured on the development
@@ -174,16 +178,18 @@ def _base_dir() -> Path:
 
 
 @cache
-def _module(n: int, block: int, m: int = 2) -> ModuleType:
-    """The template with the constants (n, block, m) as an imported module, not compiled yet."""
+def _module(n: int, block: int, m: int = 2, modal: int = 0) -> ModuleType:
+    """The template with the constants (n, block, m, modal) as an imported module, not compiled."""
     template = Path(_step.__file__).read_text(encoding="utf-8")
     text = (
         template.replace("\nN = 7  #", f"\nN = {int(n)}  #", 1)
         .replace("\nB = 16  #", f"\nB = {int(block)}  #", 1)
         .replace("\nM = 2  #", f"\nM = {int(m)}  #", 1)
+        .replace("\nMODAL = 0  #", f"\nMODAL = {int(modal)}  #", 1)
     )
     digest = hashlib.sha256(text.encode()).hexdigest()[:12]
-    name = f"tuning_step_n{n}_b{block}_m{m}_{digest}"
+    tag = "_modal" if modal else ""
+    name = f"tuning_step_n{n}_b{block}_m{m}{tag}_{digest}"
     path = _cache_dir() / f"{name}.py"
     if not path.exists():
         tmp = path.with_suffix(f".{os.getpid()}.tmp")
@@ -197,14 +203,15 @@ def _module(n: int, block: int, m: int = 2) -> ModuleType:
 
 
 @cache
-def kernel(n: int, block: int = 16, m: int = 2) -> Callable[..., None]:
+def kernel(n: int, block: int = 16, m: int = 2, modal: bool = False) -> Callable[..., None]:
     """The linear kernel ``step_batch`` for ``n`` states, ``block`` lanes, ``m`` inputs.
 
-    See `tuning._step`; called with the arguments of `SIGNATURE`. Compiled before it is
-    returned: loaded from the on-disk cache, or compiled here (and cached), or, while another
-    process holds the variant's lock, loaded once that process has compiled it.
+    See `tuning._step`; called with the arguments of `SIGNATURE` (with ``modal``, ``phi``
+    holds the entries of a modal form, see `tuning.modal`). Compiled before it is returned:
+    loaded from the on-disk cache, or compiled here (and cached), or, while another process
+    holds the variant's lock, loaded once that process has compiled it.
     """
-    return _function(("linear", n, block, m))
+    return _function(("modal" if modal else "linear", n, block, m))
 
 
 @cache
@@ -221,7 +228,7 @@ def _parts(variant: Variant) -> tuple[ModuleType, str, tuple]:
     """The module, function name and signature of a variant."""
     kind, n, block, *rest = variant
     name, sig = KINDS[kind]
-    return _module(n, block, *rest), name, sig
+    return _module(n, block, *rest, modal=int(kind == "modal")), name, sig
 
 
 def load(todo: Iterable[Variant]) -> None:
@@ -389,7 +396,8 @@ def variants(
 ) -> list[Variant]:
     """The kernel variants that simulating these controllers on ``loop`` uses.
 
-    A variant is a tuple tagged with its kind: ``("linear", n, block, m)`` for `kernel`,
+    A variant is a tuple tagged with its kind: ``("linear", n, block, m)`` (the dense form)
+    or ``("modal", n, block, m)`` (`tuning.modal`) for `kernel`,
     ``("sampled", n, block)`` for `sampled`.
 
     Parameters
@@ -426,21 +434,33 @@ def variants(
         if sampled(loop, tuned):
             n = process_states()
             found += [("sampled", n, block_size(batch)), ("sampled", n, 1)]
-        else:
+        else:  # the modal form, which the candidates of a batch take but rare ones
             (_, b), *_ = batches(loop, tuned, [[1.0, 1.0, 1.0]])  # kc, ti, td: a full PID
             n = b.A.shape[1]
-            found += [("linear", n, block_size(batch), m), ("linear", n, 1, m)]
+            found += [("modal", n, block_size(batch), m), ("modal", n, 1, m)]
             if block_size(batch) == 16:  # batches of a tuner: of WIDE or more, mostly
-                found.insert(0, ("linear", n, WIDE, m))
+                found.insert(0, ("modal", n, WIDE, m))
     for controller, gains in controllers:
         if sampled(loop, controller):
             if not isinstance(controller, IMC):  # an IMC there is an error, not a kernel
                 found.append(("sampled", process_states(), 1))
             continue
         K = None if gains is None else gains.as_row()[None]
-        found += [("linear", b.A.shape[1], 1, m) for _, b in batches(loop, controller, K)]
+        for _, b in batches(loop, controller, K):
+            found.append((_form(b), b.A.shape[1], 1, m))
     found += [tuple(v) for v in extra]
     return list(dict.fromkeys(found))
+
+
+def _form(batch: Any) -> str:
+    """The kind of linear variant a single system steps with: "modal", or "linear" (dense)."""
+    from tuning.modal import modal_form
+    from tuning.simulation import unstable
+
+    with np.errstate(all="ignore"):
+        if unstable(batch.A)[0]:
+            return "linear"  # not stepped at all
+        return "modal" if modal_form(batch, 0.01).ok[0] else "linear"
 
 
 def prepare(

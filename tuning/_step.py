@@ -13,7 +13,9 @@ that the two paths cannot disagree on a criterion):
     ``u_k = cu x_k + du w_k``.
 
 phi : (N, N, S) float64
-    State transition over one step, ``expm(A dt)``.
+    State transition over one step, ``expm(A dt)``; in a modal variant (``MODAL = 1``),
+    ``(NC, 1, S)``: the entries of its block-diagonal form (`_advance_modal`), and then
+    ``x`` are modal coordinates, ``gam``, ``cy`` and ``cu`` those of the modal form.
 gam : (N, M, S) float64
     Input matrix over one step (zero-order hold).
 cy, cu : (N, S) float64
@@ -96,6 +98,9 @@ from numba import njit
 N = 7  # states: replaced per variant
 B = 16  # lanes: replaced per variant
 M = 2  # input columns of the linear kernel: replaced per variant
+MODAL = 0  # 1: the linear kernel steps a modal form (`_advance_modal`): replaced per variant
+NB = N // 2  # 2 x 2 blocks of the modal form
+NC = 4 * NB + N % 2  # its coefficients: the blocks' entries row by row, then a 1 x 1 block
 
 # rows of the criteria array the kernels fill
 ISE, IAE, ITSE, ITAE, ZMAX, TPEAK, T10, T90, T100, TSETTLE, UMAX, YFINAL = range(12)
@@ -287,6 +292,31 @@ def _advance(x, src, dst, pb, gwb, fy, fu, cyb, cub, yb, ub, prv):
 
 
 @njit(inline="always")
+def _advance_modal(x, src, dst, pb, gwb, fy, fu, cyb, cub, yb, ub, prv):
+    """One step of the linear kernel in a modal form: `_advance` with a block-diagonal Φ.
+
+    Φ has ``NB`` 2 × 2 blocks on its diagonal, then (N odd) a 1 × 1 block; ``pb[:, 0]`` holds
+    their ``NC`` entries (each block row by row). ``x`` are the modal coordinates.
+    """
+    for s in range(B):
+        for b in range(NB):
+            i = 2 * b
+            p = x[src + i, s]
+            q = x[src + i + 1, s]
+            x[dst + i, s] = gwb[i, s] + pb[4 * b, 0, s] * p + pb[4 * b + 1, 0, s] * q
+            x[dst + i + 1, s] = gwb[i + 1, s] + pb[4 * b + 2, 0, s] * p + pb[4 * b + 3, 0, s] * q
+        if N % 2 == 1:
+            x[dst + N - 1, s] = gwb[N - 1, s] + pb[4 * NB, 0, s] * x[src + N - 1, s]
+        ya = fy[s]
+        ua = fu[s]
+        for i in range(N):
+            ya += cyb[i, s] * x[dst + i, s]
+            ua += cub[i, s] * x[dst + i, s]
+        yb[prv, s] = ya
+        ub[prv, s] = ua
+
+
+@njit(inline="always")
 def _advance_process(x, src, dst, phi, gv, gw, st, w0, w1):
     """One step of the sampled-data kernel's process for a block of lanes.
 
@@ -312,7 +342,7 @@ def step_batch(phi, gam, cy, dy, cu, du, w, r, dt, norm, band, k_load, out, y_tr
     S = phi.shape[2]
     K1 = w.shape[0]
     store = y_traj.shape[0] > 0
-    pb = np.zeros((N, N, B))
+    pb = np.zeros((NC, 1, B)) if MODAL else np.zeros((N, N, B))
     gb = np.zeros((N, M, B))
     cyb = np.zeros((N, B))
     cub = np.zeros((N, B))
@@ -343,9 +373,13 @@ def step_batch(phi, gam, cy, dy, cu, du, w, r, dt, norm, band, k_load, out, y_tr
         dub[:] = 0.0
         for s in range(nb):
             c = b0 + s
+            if MODAL:
+                for j in range(NC):
+                    pb[j, 0, s] = phi[j, 0, c]
             for i in range(N):
-                for j in range(N):
-                    pb[i, j, s] = phi[i, j, c]
+                if not MODAL:
+                    for j in range(N):
+                        pb[i, j, s] = phi[i, j, c]
                 for j in range(M):
                     gb[i, j, s] = gam[i, j, c]
                 cyb[i, s] = cy[i, c]
@@ -384,7 +418,12 @@ def step_batch(phi, gam, cy, dy, cu, du, w, r, dt, norm, band, k_load, out, y_tr
                 _input_terms(gb, dyb, dub, wn, gw1, fy, fu)
             # x_{k+1} into the other half of x (no copy back): the halves alternate with
             # k, each parity its own inlined copy with constant offsets
-            if k % 2 == 0:
+            if MODAL:
+                if k % 2 == 0:
+                    _advance_modal(x, 0, N, pb, gwb, fy, fu, cyb, cub, yb, ub, prv)
+                else:
+                    _advance_modal(x, N, 0, pb, gwb, fy, fu, cyb, cub, yb, ub, prv)
+            elif k % 2 == 0:
                 _advance(x, 0, N, pb, gwb, fy, fu, cyb, cub, yb, ub, prv)
             else:
                 _advance(x, N, 0, pb, gwb, fy, fu, cyb, cub, yb, ub, prv)

@@ -32,6 +32,7 @@ from tuning.controllers import IMC, PID, Block, structure_groups
 from tuning.criteria import NAMES
 from tuning.errors import ConfigError
 from tuning.loop import Batch, Loop
+from tuning.modal import modal_form
 from tuning.scenario import Scenario
 from tuning.signals import constant
 
@@ -314,34 +315,68 @@ def _run_batch(
     steady = np.zeros(0)
     if good.size:
         sub = Batch(*(getattr(batch, f)[good] for f in ("A", "B", "Cy", "Dy", "Cu", "Du")))
-        phi, gam = discretise(sub, scenario.dt)
         w_, r_ = _readonly(w), _readonly(r)
-        dt, norm_, band, k_load, out, ys, us = res.tail(scenario, norm)
-        for lo, hi, block in kern.spans(good.size):
-            # one call per block width (`tuning._kernel.spans`), candidates first in memory
-            o = out if (lo, hi) == (0, good.size) else np.empty((kern.N_OUT, hi - lo))
-            _interruptible(
-                kern.kernel(phi.shape[1], block, w.shape[1]),
-                np.ascontiguousarray(phi[lo:hi].transpose(1, 2, 0)),
-                np.ascontiguousarray(gam[lo:hi].transpose(1, 2, 0)),
-                np.ascontiguousarray(sub.Cy[lo:hi].T),
-                np.ascontiguousarray(sub.Dy[lo:hi].T),
-                np.ascontiguousarray(sub.Cu[lo:hi].T),
-                np.ascontiguousarray(sub.Du[lo:hi].T),
-                w_,
-                r_,
-                dt,
-                norm_,
-                band,
-                k_load,
-                o,
-                ys[lo:hi] if ys.size else ys,
-                us[lo:hi] if us.size else us,
-            )
-            if o is not out:
-                out[:, lo:hi] = o
+        tail = res.tail(scenario, norm)
+        out, ys, us = tail[4:]
+        form = modal_form(sub, scenario.dt)
+        for in_modal, sel in ((True, np.flatnonzero(form.ok)), (False, np.flatnonzero(~form.ok))):
+            if not sel.size:
+                continue
+            if in_modal:
+                phi, gam, cy, cu = form.phi, form.gam, form.cy, form.cu
+            else:  # the dense form: the loops without a well-conditioned modal one
+                part = sub.select_rows(sel)
+                phi, gam = (a.transpose(1, 2, 0) for a in discretise(part, scenario.dt))
+                cy, cu = part.Cy.T, part.Cu.T
+            whole = sel.size == good.size
+            o = out if whole else np.empty((kern.N_OUT, sel.size))
+            y_ = ys if whole or not ys.size else np.empty((sel.size, ys.shape[1]))
+            u_ = us if whole or not us.size else np.empty((sel.size, us.shape[1]))
+            mats = (phi, gam, cy, sub.Dy[sel].T, cu, sub.Du[sel].T)
+            _step_linear(mats, in_modal, w_, r_, tail[:4], o, y_, u_)
+            if not whole:
+                out[:, sel] = o
+                if ys.size:
+                    ys[sel] = y_
+                    us[sel] = u_
         steady = _steady_state(sub, _at_rest(w[-1], scenario))
     return res.done(steady, bad)
+
+
+def _step_linear(
+    mats: tuple[Array, ...],
+    in_modal: bool,
+    w: Array,
+    r: Array,
+    scalars: tuple[Any, ...],
+    out: Array,
+    ys: Array,
+    us: Array,
+) -> None:
+    """Step G discretised loops with the linear kernel, in the calls of `tuning._kernel.spans`.
+
+    ``mats`` are ``(phi, gam, cy, dy, cu, du)`` with the candidates last (``phi`` (n, n, G),
+    or (NC, 1, G) for a modal form: `tuning.modal`); ``scalars`` are ``dt, norm, band,
+    k_load``; ``out`` (N_OUT, G) and the trajectories ``ys``, ``us`` ((G, K+1), or (0, 0))
+    are filled.
+    """
+    n, m = mats[1].shape[:2]
+    G = out.shape[1]
+    for lo, hi, block in kern.spans(G):
+        # one call per block width, candidates first in memory
+        o = out if (lo, hi) == (0, G) else np.empty((kern.N_OUT, hi - lo))
+        _interruptible(
+            kern.kernel(n, block, m, modal=in_modal),
+            *(np.ascontiguousarray(a[..., lo:hi]) for a in mats),
+            w,
+            r,
+            *scalars,
+            o,
+            ys[lo:hi] if ys.size else ys,
+            us[lo:hi] if us.size else us,
+        )
+        if o is not out:
+            out[:, lo:hi] = o
 
 
 def _steps(value: float, dt: float, key: str, unit: str = "the step dt") -> int:
