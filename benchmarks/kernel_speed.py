@@ -10,8 +10,11 @@ Prints one JSON document: candidates/s and ns per candidate-step of each, their 
 the largest relative difference of the twelve criteria both compute (the new kernel must
 agree to rounding); the new kernel in blocks of `tuning._kernel.WIDE` lanes (``wide``, what
 `tuning._kernel.spans` uses for batches that large) against 16, and whether its numbers are
-the same; and the cost of a real Schur form per candidate (`schur_cost`) beside
-the kernel's time per candidate.
+the same; the modal variant (``modal``: the same loops in their modal form, `modal_of`,
+what `tuning.modal` gives a loop) against ``wide``, and the largest relative difference of
+their criteria (rounding, amplified by the condition of the modal transformation); and the
+cost of a real Schur form per candidate (`schur_cost`) beside the kernel's time per
+candidate.
 
     python benchmarks/kernel_speed.py [--candidates 256] [--repeats 9] [--out FILE]
 """
@@ -213,6 +216,29 @@ def systems(S: int, K1: int, seed: int = 0) -> tuple[np.ndarray, ...]:
     return phi, gam, cy, dy, cu, du, w, r
 
 
+def modal_of(phi: np.ndarray, gam: np.ndarray, cy: np.ndarray, cu: np.ndarray) -> tuple:
+    """The modal form of the random loops of `systems` for the kernel's modal variant.
+
+    Their eigenvalues are real: Φ_J is diagonal, given as the entries of N // 2 diagonal
+    2 × 2 blocks and a 1 × 1 block (the layout of `tuning.modal`), ``Γ_J = V⁻¹ Γ`` and the
+    output rows ``C V``.
+    """
+    S = phi.shape[2]
+    nc = 4 * (N // 2) + N % 2
+    coef, gz = np.zeros((nc, 1, S)), np.empty_like(gam)
+    cyz, cuz = np.empty_like(cy), np.empty_like(cu)
+    for s in range(S):
+        lam, V = np.linalg.eig(phi[:, :, s])
+        lam, V = lam.real, V.real
+        for b in range(N // 2):
+            coef[4 * b, 0, s], coef[4 * b + 3, 0, s] = lam[2 * b], lam[2 * b + 1]
+        if N % 2:
+            coef[-1, 0, s] = lam[-1]
+        gz[:, :, s] = np.linalg.solve(V, gam[:, :, s])
+        cyz[:, s], cuz[:, s] = cy[:, s] @ V, cu[:, s] @ V
+    return coef, gz, cyz, cuz
+
+
 def schur_cost(phi: np.ndarray, repeats: int) -> dict[str, float]:
     """What a real Schur form per candidate would cost and could save (issue 10's question).
 
@@ -236,6 +262,13 @@ def schur_cost(phi: np.ndarray, repeats: int) -> dict[str, float]:
         "dense_entries": N * N,
         "quasi_triangular_entries": N * (N + 1) // 2 + N - 1,
     }
+
+
+def _rel(a: np.ndarray, b: np.ndarray) -> float:
+    """Largest relative difference of the finite entries of ``a`` and ``b``."""
+    fin = np.isfinite(b) & np.isfinite(a)
+    d = np.abs(a[fin] - b[fin]) / np.maximum(np.abs(b[fin]), 1e-300)
+    return float(d.max()) if d.size else 0.0
 
 
 def main() -> None:
@@ -262,10 +295,19 @@ def main() -> None:
     def run_wide() -> None:
         wide(phi, gam, cy, dy, cu, du, w, r, 0.01, 0.05, 0.05, np.int64(K1), out_wide, e, e)
 
-    best = {"old": np.inf, "new": np.inf, "wide": np.inf}
-    run_old(), run_new(), run_wide()  # compile / load
+    modal = _kernel.kernel(N, _kernel.WIDE, 2, modal=True)
+    coef, gz, cyz, cuz = modal_of(phi, gam, cy, cu)
+    out_modal = np.empty((_kernel.N_OUT, S))
+
+    def run_modal() -> None:
+        modal(coef, gz, cyz, dy, cuz, du, w, r, 0.01, 0.05, 0.05, np.int64(K1), out_modal, e, e)
+
+    runs = (("old", run_old), ("new", run_new), ("wide", run_wide), ("modal", run_modal))
+    best = {name: np.inf for name, _ in runs}
+    for _, fn in runs:  # compile / load
+        fn()
     for _ in range(args.repeats):
-        for name, fn in (("old", run_old), ("new", run_new), ("wide", run_wide)):
+        for name, fn in runs:
             t0 = time.perf_counter()
             fn()
             best[name] = min(best[name], time.perf_counter() - t0)
@@ -280,12 +322,19 @@ def main() -> None:
         "candidates": S,
         "samples": K1,
         "repeats": args.repeats,
-        **{f"{k}_candidates_per_s": S / best[k] for k in ("old", "new", "wide")},
-        **{f"{k}_ns_per_candidate_step": best[k] / (S * K1) * 1e9 for k in ("old", "new", "wide")},
+        **{f"{k}_candidates_per_s": S / best[k] for k in best},
+        **{f"{k}_ns_per_candidate_step": best[k] / (S * K1) * 1e9 for k in best},
         "speedup_new_over_old": best["old"] / best["new"],
         "wide_lanes": _kernel.WIDE,
         "speedup_wide_over_new": best["new"] / best["wide"],
         "wide_same_as_new": bool(np.array_equal(out_wide, out_new)),
+        "speedup_modal_over_wide": best["wide"] / best["modal"],
+        # the peak time is an argmax: on a flat peak (these slow loops' are) rounding moves
+        # it by samples, so it is left out of the relative difference and counted instead
+        "modal_criteria_max_rel_diff": _rel(
+            np.delete(out_modal, TPEAK, 0), np.delete(out_wide, TPEAK, 0)
+        ),
+        "modal_peak_time_moved": int(np.sum(out_modal[TPEAK] != out_wide[TPEAK])),
         "criteria_max_rel_diff": float(diff.max()) if diff.size else 0.0,
         "same_finite_pattern": same,
         "new_us_per_candidate": best["new"] / S * 1e6,
