@@ -33,8 +33,11 @@ from tuning.loop import Batch
 Array = NDArray[np.float64]
 
 #: largest κ₁(T) = ‖T‖₁ ‖T⁻¹‖₁ of the (balanced) modal transformation used; above it, the
-#: dense form. The modal response then differs from the exact one by about κ·n·ε relative
-#: (1.6e-12 at the limit for n = 7), as the dense form does by its own rounding.
+#: dense form. A rounding error in the modal coordinates reaches y amplified by at most κ₁(T),
+#: and a slow mode carries it over up to 1/(1 − ρ) steps (ρ the spectral radius of Φ); the
+#: dense form has its own rounding of the same kind (tests/test_modal.py states the bound).
+#: Relative to an output much smaller than ``|C| |x|`` (a force of 1e-99 N from Kc = 1e-100)
+#: the modal form's rounding can be large where the dense form's is not.
 KAPPA_MAX = 1e3
 
 #: sweeps of the balancing at most: on 713 stable random PIDs of the paper's loop, κ₁(T) had
