@@ -265,11 +265,13 @@ def kappas(batch):
     """κ₁(V) of the modal path's eigenvectors and κ₂ of the balanced A, per candidate.
 
     V: the eigenvectors, columns of unit 2-norm, of A in the modal path's balanced coordinates
-    (`_scales`); Ã = D⁻¹ A D balanced by `_balance`, the basis of the Lyapunov/expm path.
+    (`tuning.modal.scales`); Ã = D⁻¹ A D balanced by `_balance`, the basis of the Lyapunov/expm
+    path.
     """
-    from tuning.covariance import _balance, _scales
+    from tuning.covariance import _balance
+    from tuning.modal import scales
 
-    d = _scales(batch.A, start=_scales(np.abs(batch.A).mean(axis=0, keepdims=True)))
+    d = scales(batch.A, start=scales(np.abs(batch.A).mean(axis=0, keepdims=True)))
     _, V = np.linalg.eig(batch.A * d[:, None, :] / d[:, :, None])
     V = V / np.linalg.norm(V, axis=1)[:, None, :]
     Vi = np.linalg.inv(V)
@@ -294,14 +296,15 @@ def test_modal_path_agrees_with_the_lyapunov_expm_path(paper, name):
     # balanced A for the other (as in the Van Loan test), and then adds 5 terms a segment
     # over J segments (5J·eps): the two agree within (n + 5J)·eps·(κ₁(V) + κ₂(Ã)) relative
     # (the terms of a segment do not cancel much: ISE and ITSE add non-negative integrals)
-    from tuning.covariance import MODAL_RTOL, _modal_basis, _segments
+    from tuning.covariance import MODAL_RTOL, _segments
+    from tuning.modal import modal_basis
 
     sc = paper.scenario(name)
     ((idx, batch),) = batches(paper.loop, PID(), MODAL_PIDS)
     n = batch.A.shape[1]
     lam = np.linalg.eigvals(batch.A)
     assert set(np.sum(lam.imag > 0, axis=1)) == {2, 3}  # the premise: both spectra
-    take = _modal_basis(batch.A)[0]
+    take = modal_basis(batch.A, MODAL_RTOL)[0]
     assert take.tolist() == list(range(len(MODAL_PIDS)))  # all of them take the modal path
     fast = quadratic_criteria(batch, sc)
     ref = quadratic_criteria(batch, sc, modal=False)
@@ -318,8 +321,9 @@ def test_modal_path_on_random_batches_agrees_with_the_lyapunov_expm_path():
     # inputs held over a few segments (J = 4) of a set-point and a road; the same rounding
     # bound as above. Only the candidates the modal path takes are compared: the others go
     # the same way with modal=False, and are equal
-    from tuning.covariance import _modal_basis, _segments
+    from tuning.covariance import MODAL_RTOL, _segments
     from tuning.loop import Batch
+    from tuning.modal import modal_basis
 
     rng = np.random.default_rng(7)
     sc = Scenario(
@@ -340,7 +344,7 @@ def test_modal_path_on_random_batches_agrees_with_the_lyapunov_expm_path():
             rng.standard_normal((S, n)),
             rng.standard_normal((S, 4)),
         )
-        take = _modal_basis(A)[0]
+        take = modal_basis(A, MODAL_RTOL)[0]
         assert take.size >= S // 2
         fast = quadratic_criteria(batch, sc)
         ref = quadratic_criteria(batch, sc, modal=False)
@@ -357,8 +361,9 @@ def test_ill_conditioned_and_marginal_candidates_do_not_take_the_modal_path():
     # a nearly defective A (a Jordan block split by 1e-9: κ(V) ~ 1e9, n·eps·κ ≫ MODAL_RTOL)
     # and an undamped mode (no decay) fall back, an unstable one is +inf, a well-conditioned
     # one takes the modal path. The results of the others are those of modal=False (equal)
-    from tuning.covariance import _modal_basis
+    from tuning.covariance import MODAL_RTOL
     from tuning.loop import Batch
+    from tuning.modal import modal_basis
 
     A = np.stack(
         [
@@ -374,7 +379,7 @@ def test_ill_conditioned_and_marginal_candidates_do_not_take_the_modal_path():
     batch = Batch(
         A, B, np.tile([1.0, 0.0], (S, 1)), np.zeros((S, 4)), np.zeros((S, 2)), np.zeros((S, 4))
     )
-    basis = _modal_basis(A)
+    basis = modal_basis(A, MODAL_RTOL)
     assert basis[0].tolist() == [3]  # the modal path
     assert basis[6].tolist() == [2]  # +inf at once: Re λ = 0.1 is far beyond its rounding
     sc = Scenario("step", 30.0, 0.01, setpoint=constant(1.0))
@@ -459,11 +464,12 @@ def test_modal_sums_do_not_depend_on_the_order_of_the_modes(paper, name):
     # partners' conjugates); the two orders compute the same sums. Each is within the modal
     # path's rounding bound of the previous test, (n + 5J)·eps·κ₁(V) relative, of the exact
     # value (κ₁ does not change with the order): they agree within twice that
-    from tuning.covariance import _lanes, _modal_basis, _modal_criteria, _segments
+    from tuning.covariance import MODAL_RTOL, _lanes, _modal_criteria, _segments
+    from tuning.modal import modal_basis
 
     sc = paper.scenario(name)
     ((idx, batch),) = batches(paper.loop, PID(), MODAL_PIDS)
-    take, lam, V, W, d, kappa, _ = _modal_basis(batch.A)
+    take, lam, V, W, d, kappa, _ = modal_basis(batch.A, MODAL_RTOL)
     assert take.size == len(MODAL_PIDS)
     starts, lengths, w = _segments(sc)
     rcol = np.array([1.0, 0.0, 0.0, 0.0])

@@ -1,15 +1,16 @@
 """The modal form of `tuning.modal` and the modal variant of the linear kernel.
 
-References: an exact similarity (balancing by powers of 2, checked bit for bit); SciPy's
+References: the balancing's scalings (powers of 2, so that the similarity is exact); SciPy's
 ``expm`` of the augmented matrix for the zero-order hold the modal form must reproduce; the
 NumPy loop of `test_kernel` for the kernel's block stepping; and the dense path of
 `tuning.simulation` for whole responses of the paper's loop.
 
-Tolerances come from the conditioning of the modal transformation T: a rounding error ε in
-the modal coordinates reaches x (and y) amplified by at most κ₁(T), and it is carried from
+Tolerances come from the conditioning of the modal transformation, κ₁ of the eigenvectors in
+balanced coordinates (`tuning.modal.modal_basis`): a rounding error ε in the modal coordinates
+reaches x (and y) amplified by at most κ₁, and it is carried from
 step to step by Φ, whose spectral radius ρ < 1 bounds the sum of its powers by
 ``min(K, 1 / (1 − ρ))``; so the two forms' outputs may differ by
-``8 ε (κ₁(T) + n) min(K, 1 / (1 − ρ)) max|y|`` (8: the products and sums of one step).
+``8 ε (κ₁ + n) min(K, 1 / (1 − ρ)) max|y|`` (8: the products and sums of one step).
 """
 
 import numpy as np
@@ -20,7 +21,7 @@ from test_kernel import BAND, DT, K1, assert_criteria, assert_traj, linear_refer
 import tuning.simulation as simulation
 from tuning import _kernel as kern
 from tuning.loop import Batch
-from tuning.modal import KAPPA_MAX, balance, modal_form
+from tuning.modal import KAPPA_MAX, modal_basis, modal_form, scales
 
 from conftest import PAPER
 
@@ -40,20 +41,20 @@ def _paper_batch(n_candidates, seed):
     return cfg, K, batch.select_rows(stable)
 
 
-def test_balance_is_an_exact_similarity_by_powers_of_two():
+def test_scales_balance_by_powers_of_two():
     rng = np.random.default_rng(1)
     S, n = 40, 6
     scale = 10.0 ** rng.uniform(-5, 5, (S, n))
     A = rng.standard_normal((S, n, n)) * scale[:, :, None] / scale[:, None, :]
-    Ab, d = balance(A)
+    d = scales(A)
     mantissa, _ = np.frexp(d)
-    assert np.all(mantissa == 0.5)  # powers of 2: the scaling is exact
-    np.testing.assert_array_equal(Ab, A * d[:, None, :] / d[:, :, None])  # D⁻¹ A D, bit for bit
+    assert np.all(mantissa == 0.5)  # powers of 2: D⁻¹ A D is exact
+    Ab = A * d[:, None, :] / d[:, :, None]
     off = ~np.eye(n, dtype=bool)
 
     def spread(M):  # largest ratio of a state's row norm to its column norm, off the diagonal
-        r = np.sqrt(np.sum(np.where(off, M, 0) ** 2, axis=2))
-        c = np.sqrt(np.sum(np.where(off, M, 0) ** 2, axis=1))
+        r = np.abs(np.where(off, M, 0)).sum(axis=2)
+        c = np.abs(np.where(off, M, 0)).sum(axis=1)
         return np.max(np.maximum(r / c, c / r), axis=1)
 
     assert np.all(spread(Ab) < spread(A))
@@ -185,8 +186,9 @@ def test_simulate_modal_and_dense_paths_agree(scenario, monkeypatch):
 
 
 def test_an_ill_conditioned_loop_takes_the_dense_form():
-    # a nearly defective eigenvalue (a Jordan block split by 1e-10): κ(T) ~ 1e10, over the
-    # limit, so no modal form; the same system with the eigenvalues apart has one
+    # a nearly defective eigenvalue (a Jordan block split by 1e-10): κ₁ of its eigenvectors
+    # ~ 1e10, over the limit, so no modal form (and no κ reported: inf); the same system with
+    # the eigenvalues apart has one
     def batch(a22):
         A = np.array([[[-1.0, 1.0, 0.0], [0.0, a22, 1.0], [0.0, 0.0, -2.0]]])
         return Batch(
@@ -199,6 +201,7 @@ def test_an_ill_conditioned_loop_takes_the_dense_form():
         )
 
     near = modal_form(batch(-1.0 - 1e-10), 0.01)
-    assert not near.ok[0] and near.kappa[0] > 1e8
+    assert not near.ok[0] and np.isinf(near.kappa[0])
+    assert modal_basis(batch(-1.0 - 1e-10).A, np.inf)[5][0] > 1e8  # refused for its κ₁
     apart = modal_form(batch(-1.5), 0.01)
     assert apart.ok[0] and apart.kappa[0] < 1e2

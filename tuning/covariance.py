@@ -83,6 +83,7 @@ from scipy.linalg import expm, solve_continuous_lyapunov
 
 from tuning.errors import ConfigError
 from tuning.loop import INPUTS, Batch
+from tuning.modal import DECAY, modal_basis
 from tuning.scenario import Scenario
 from tuning.simulation import unstable
 
@@ -98,12 +99,10 @@ Method = Literal["eig", "schur"]
 #: than "schur" over two runs, the results equal to 5e-15 relative; its JSON, ``lyapunov``).
 METHOD: Method = "eig"
 
-#: a mode counts as decaying when its real part is below ``−DECAY · max(1, max|λ|)``; the same
-#: relative threshold `tuning.simulation.unstable` uses for "not growing"
-DECAY = 1e-9
 
 #: the relative rounding the modal path of `quadratic_criteria` may add to the criteria. A
-#: candidate takes that path when ``n · eps · κ₁(V) <= MODAL_RTOL`` (see `_modal_basis`).
+#: candidate takes that path when ``n · eps · κ₁(V) <= MODAL_RTOL``
+#: (see `tuning.modal.modal_basis`).
 #: Chosen from the accuracy the project needs of them: the tightest tolerance a test puts on an
 #: exact criterion is that of python-control's 40,001-sample reference, its rounding N · eps =
 #: 9e-12 plus Simpson's error, 1e-11 relative in all (tests/test_covariance.py)
@@ -490,127 +489,6 @@ def _van_loan_criteria(
     return ise, itse
 
 
-def _scales(A: Array, sweeps: int = 30, start: Array | None = None) -> Array:
-    """Diagonal scalings ``d`` (S, n), powers of 2, that roughly balance the finite ``A``.
-
-    The balancing of `_balance` (``D⁻¹ A D`` with rows and columns of comparable norms, so that
-    the eigenvectors are as well conditioned as a diagonal scaling makes them) by simultaneous
-    rather than sequential updates: each sweep scales every state ``i`` at once by the power
-    of 2 nearest to ``(rᵢ / cᵢ)^{1/4}`` (half of Osborne's step ``(rᵢ / cᵢ)^{1/2}``, which
-    keeps the simultaneous updates from overshooting), with ``rᵢ``, ``cᵢ`` the 1-norms of row
-    and column ``i`` off the diagonal, until no state moves. A few numpy operations a sweep on
-    (S, n, n) arrays instead of as many per state: on the paper's loop 6 sweeps, 2.3x faster
-    than `_balance`, ``κ₁`` of the eigenvectors within 1.3x of its. ``start`` (S, n) or (1, n),
-    powers of 2: the scalings to start from (`_modal_basis` starts from those of the batch's
-    mean ``|A|``, which saves half the sweeps when the candidates share a structure).
-
-    The candidates are kept on the last axis, so that the row and column sums add n slices
-    of (n, S) instead of reducing S·n short rows, and a candidate none of whose states moves
-    in a sweep leaves the iteration (it would not move again: its ``|D⁻¹ A D|`` is fixed):
-    on the paper's loop, starting from the mean's scalings, 256, 155, 57 and 9 candidates in
-    the four sweeps.
-    """
-    S, n, _ = A.shape
-    d = np.ones((S, n)) if start is None else np.broadcast_to(start, (S, n)).copy()
-    dt = d.T
-    M = np.ascontiguousarray(np.abs(A).transpose(1, 2, 0))  # (i, j, S)
-    M *= dt[None, :, :] / dt[:, None, :]  # |D⁻¹ A D|
-    M[np.arange(n), np.arange(n)] = 0.0
-    active = np.arange(S)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        for _ in range(sweeps):
-            step = np.round(0.25 * np.log2(M.sum(axis=1) / M.sum(axis=0)))  # (n, active)
-            step[~np.isfinite(step)] = 0.0
-            moves = np.any(step != 0.0, axis=0)
-            if not moves.all():
-                if not moves.any():
-                    break
-                keep = np.flatnonzero(moves)
-                active, M, step = active[keep], M.take(keep, axis=2), step[:, keep]
-            f = np.exp2(step)
-            M *= f[None, :, :] / f[:, None, :]  # exactly: powers of 2
-            d[active] *= f.T
-    return d
-
-
-def _modal_basis(A: Array) -> tuple[Array, Array, Array, Array, Array, Array, Array]:
-    """The eigendecomposition the modal path of `quadratic_criteria` uses, and who may use it.
-
-    Parameters
-    ----------
-    A : (S, n, n) ndarray
-        State matrices, 1/s.
-
-    Returns
-    -------
-    take : (K,) ndarray of int
-        The candidates that take the modal path: finite ``A`` whose eigenvectors ``V`` of the
-        balanced ``Ã = D⁻¹ A D`` (`_scales`; columns of unit 2-norm) have ``n · eps · κ₁(V)
-        <= MODAL_RTOL`` and whose eigenvalues are all clearly decaying, ``Re λ + ρ < −DECAY ·
-        max(1, max|λ|)``, with ``ρ = n · eps · κ₁(V) ‖Ã‖₁`` the eigenvalues' rounding
-        (Bauer–Fike: a backward error of ``n · eps ‖Ã‖`` moves them by at most ``κ(V)`` times
-        that), so that no rounding puts a candidate `_decaying` rejects on the modal path.
-    lam : (K, n) complex ndarray
-        Their eigenvalues, 1/s, in LAPACK's order (a conjugate pair as neighbours,
-        ``Im λ > 0`` first).
-    V, W : (K, n, n) complex ndarrays
-        ``V`` and ``V⁻¹`` (the modal coordinates are ``V⁻¹ D⁻¹ x``).
-    d : (K, n) ndarray
-        The diagonal of ``D``.
-    kappa : (K,) ndarray
-        ``κ₁(V) = ‖V‖₁ ‖V⁻¹‖₁``.
-    growing : ndarray of int
-        The candidates that are clearly unstable, ``max Re λ − ρ > DECAY · max(1, max|λ|)``
-        (the threshold of `tuning.simulation.unstable`, beyond the rounding).
-
-    Notes
-    -----
-    ``κ(V)`` is taken in the balanced coordinates, the ones LAPACK computes the eigenvectors
-    in: a scaling chosen from ``V`` itself (its rows to unit norm, say) could make a nearly
-    defective ``A``'s eigenvectors look well conditioned while the modal sums still cancel.
-    """
-    S, n, _ = A.shape
-    with np.errstate(over="ignore", invalid="ignore"):  # a sum is finite iff its terms are,
-        idx = np.flatnonzero(np.isfinite(np.einsum("kij->k", A)))  # or it overflowed (left out)
-    if not n:  # no states: nothing for the modal path to do
-        idx = idx[:0]
-    Ai = A if idx.size == S else A[idx]
-    d = _scales(Ai, start=_scales(np.abs(Ai).mean(axis=0, keepdims=True)))
-    Ab = Ai * (d[:, None, :] / d[:, :, None])
-    try:
-        lam, V = np.linalg.eig(Ab)
-    except np.linalg.LinAlgError:  # QR iteration did not converge for some candidate
-        idx, d, Ab = idx[:0], d[:0], Ab[:0]
-        lam, V = np.zeros((0, n)), np.zeros((0, n, n))
-    lam = np.asarray(lam, dtype=complex)  # eig gives real arrays for an all-real spectrum
-    V = np.asarray(V, dtype=complex)
-    if not idx.size:
-        return idx, lam, V, V, d, np.zeros(0), idx
-    Vt = V.transpose(0, 2, 1)
-    try:  # V⁻¹ as the transpose of (Vᵀ)⁻¹: its rows contiguous for `_modal_criteria`
-        W = np.linalg.inv(Vt).transpose(0, 2, 1)
-    except np.linalg.LinAlgError:  # an exactly singular V (a defective A): one at a time
-        W = np.full_like(V, np.inf)
-        for k in range(V.shape[0]):
-            try:
-                W[k] = np.linalg.inv(V[k])
-            except np.linalg.LinAlgError:
-                pass
-    # 1-norms, the largest column sums (einsum: faster than sum over a short axis)
-    kappa = np.einsum("kij->kj", np.abs(V)).max(axis=1)
-    kappa *= np.einsum("kij->kj", np.abs(W)).max(axis=1)
-    with np.errstate(invalid="ignore"):  # a NaN in λ or V fails every test below
-        rel = n * np.finfo(float).eps * kappa  # inf for a singular V
-        rho = rel * np.einsum("kij->kj", np.abs(Ab)).max(axis=1)
-        scale = np.maximum(1.0, np.abs(lam).max(axis=1))
-        top = lam.real.max(axis=1)
-        ok = (rel <= MODAL_RTOL) & (top + rho < -DECAY * scale)
-        growing = idx[top - rho > DECAY * scale]
-    if ok.all():
-        return idx, lam, V, W, d, kappa, growing
-    return idx[ok], lam[ok], V[ok], W[ok], d[ok], kappa[ok], growing
-
-
 def _lanes(lam: Array) -> tuple[NDArray[np.intp], NDArray[np.intp], int, int]:
     """An order of the G·n modes of ``lam`` (G, n) in which conjugate partners form two blocks.
 
@@ -683,7 +561,7 @@ def _modal_criteria(
 ) -> tuple[Array, Array]:
     """ISE and ITSE of strictly stable candidates in their eigenbasis (the module doc).
 
-    ``basis`` is ``(lam, V, W, d)`` from `_modal_basis` for the G candidates of ``sub``;
+    ``basis`` is ``(lam, V, W, d)`` from `tuning.modal.modal_basis` for the G candidates of ``sub``;
     ``w`` (J, m) are the batch's inputs per segment and ``rcol`` (m,) picks the set-point out
     of them (zeros in open loop).
 
@@ -724,7 +602,7 @@ def _modal_criteria(
     Vf = np.ascontiguousarray(V).view(float)
     ch = ((sub.Cy * d)[:, None, :] @ Vf).view(complex)[:, 0]  # ĉ = c D V, (G, n)
     Bd = sub.B[:, :, cols] / d[:, :, None]
-    Wt = W.transpose(0, 2, 1)  # contiguous as `_modal_basis` makes it
+    Wt = W.transpose(0, 2, 1)  # contiguous as `tuning.modal.modal_basis` makes it
     bh = (Bd.transpose(0, 2, 1) @ np.ascontiguousarray(Wt).view(float)).view(complex)
     il = 1.0 / lam
     rho = (bh * (ch * il)[:, None, :]).transpose(1, 0, 2).copy()  # ρ, (m, G, n)
@@ -848,15 +726,15 @@ def quadratic_criteria(batch: Batch, scenario: Scenario, *, modal: bool = True) 
     multiple of dt moves to the next step there.) See the module doc for the closed form.
 
     Which way a candidate goes: one batched eigendecomposition ``A = V Λ V⁻¹`` of all of them
-    decides (`_modal_basis`). A candidate whose eigenvectors ``V`` in balanced coordinates
-    (`_scales`; columns of unit 2-norm) have ``n · eps · κ₁(V) <= MODAL_RTOL`` (``κ₁(V) <=
-    6.4e3`` for n = 7) and whose eigenvalues are strictly stable beyond their rounding takes
-    the modal path: its rounding there grows like ``n · eps · κ(V)``, held below `MODAL_RTOL`
-    (1e-11), the tightest tolerance the tests put on an exact criterion. One unstable beyond
-    the rounding of its eigenvalues is +inf at once. Every other candidate goes as it did
-    before the modal path existed: +inf if `tuning.simulation.unstable`, the equilibrium and
-    Lyapunov form (one ``expm`` per distinct segment length) if strictly stable, Van Loan's
-    block exponential if it has a mode on the imaginary axis.
+    decides (`tuning.modal.modal_basis`). A candidate whose eigenvectors ``V`` in balanced
+    coordinates (`tuning.modal.scales`; columns of unit 2-norm) have ``n · eps · κ₁(V) <=
+    MODAL_RTOL`` (``κ₁(V) <= 6.4e3`` for n = 7) and whose eigenvalues are strictly stable beyond
+    their rounding takes the modal path: its rounding there grows like ``n · eps · κ(V)``, held
+    below `MODAL_RTOL` (1e-11), the tightest tolerance the tests put on an exact criterion. One
+    unstable beyond the rounding of its eigenvalues is +inf at once. Every other candidate goes
+    as it did before the modal path existed: +inf if `tuning.simulation.unstable`, the
+    equilibrium and Lyapunov form (one ``expm`` per distinct segment length) if strictly stable,
+    Van Loan's block exponential if it has a mode on the imaginary axis.
 
     Parameters
     ----------
@@ -900,7 +778,7 @@ def quadratic_criteria(batch: Batch, scenario: Scenario, *, modal: bool = True) 
     rest = np.arange(S)
     if modal:
         with np.errstate(all="ignore"):
-            take, lam, V, W, d, _, growing = _modal_basis(batch.A)
+            take, lam, V, W, d, _, growing = modal_basis(batch.A, MODAL_RTOL)
             if take.size:
                 sub = batch if take.size == S else batch.select_rows(take)
                 ise[take], itse[take] = _modal_criteria(
