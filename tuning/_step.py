@@ -270,11 +270,23 @@ def _input_terms(gb, dyb, dub, wv, gwb, fy, fu):
 
 
 @njit(inline="always")
+def _outputs(x, dst, s, fy, fu, cyb, cub, yb, ub, prv):
+    """``y`` and ``u`` of lane ``s`` from its new state ``x[dst:dst+N]``, into row ``prv``."""
+    ya = fy[s]
+    ua = fu[s]
+    for i in range(N):
+        ya += cyb[i, s] * x[dst + i, s]
+        ua += cub[i, s] * x[dst + i, s]
+    yb[prv, s] = ya
+    ub[prv, s] = ua
+
+
+@njit(inline="always")
 def _advance(x, src, dst, pb, gwb, fy, fu, cyb, cub, yb, ub, prv):
     """One step of the linear kernel for a block of lanes.
 
     ``x[dst:dst+N] = phi x[src:src+N] + gam w_k``, then ``y`` and ``u`` of the new state into
-    row ``prv`` of ``yb``, ``ub`` while it is in registers.
+    row ``prv`` of ``yb``, ``ub`` while it is in registers (`_outputs`).
     """
     for s in range(B):
         for i in range(N):
@@ -282,13 +294,7 @@ def _advance(x, src, dst, pb, gwb, fy, fu, cyb, cub, yb, ub, prv):
             for j in range(N):
                 a += pb[i, j, s] * x[src + j, s]
             x[dst + i, s] = a
-        ya = fy[s]
-        ua = fu[s]
-        for i in range(N):
-            ya += cyb[i, s] * x[dst + i, s]
-            ua += cub[i, s] * x[dst + i, s]
-        yb[prv, s] = ya
-        ub[prv, s] = ua
+        _outputs(x, dst, s, fy, fu, cyb, cub, yb, ub, prv)
 
 
 @njit(inline="always")
@@ -307,13 +313,7 @@ def _advance_modal(x, src, dst, pb, gwb, fy, fu, cyb, cub, yb, ub, prv):
             x[dst + i + 1, s] = gwb[i + 1, s] + pb[4 * b + 2, 0, s] * p + pb[4 * b + 3, 0, s] * q
         if N % 2 == 1:
             x[dst + N - 1, s] = gwb[N - 1, s] + pb[4 * NB, 0, s] * x[src + N - 1, s]
-        ya = fy[s]
-        ua = fu[s]
-        for i in range(N):
-            ya += cyb[i, s] * x[dst + i, s]
-            ua += cub[i, s] * x[dst + i, s]
-        yb[prv, s] = ya
-        ub[prv, s] = ua
+        _outputs(x, dst, s, fy, fu, cyb, cub, yb, ub, prv)
 
 
 @njit(inline="always")
