@@ -214,7 +214,9 @@ def test_default_reference_is_the_nadir_plus_a_tenth_of_the_range():
     # front: (1, 5), (2, 3), (4, 1); (3, 4) is dominated by (2, 3) and the NaN row is ignored:
     # nadir (4, 5), range (3, 4) (exact: integers), reference (4.3, 5.4): the margin 0.1 is
     # itself rounded to binary, then one product and one sum round, and so does the literal
-    # expected value 4.3: four roundings, gamma(4) relative
+    # expected value 4.3: four roundings, gamma(4) relative. The bound holds on any IEEE-754
+    # binary64 machine: each is a correctly rounded operation (NumPy evaluates the product
+    # into a temporary before the sum, so no fused multiply-add can change it)
     F = [[1.0, 5.0], [3.0, 4.0], [2.0, 3.0], [4.0, 1.0], [np.nan, 0.0], [9.0, 9.0]]
     np.testing.assert_allclose(default_reference(F), [4.3, 5.4], rtol=_gamma(4), atol=0)
     # margin 0.5, range and nadir are exact in binary: 5.5 and 7.0 are computed exactly
