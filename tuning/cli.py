@@ -811,8 +811,24 @@ def _one_line_warning(message, category, filename, lineno, file=None, line=None)
     print(f"tuning: warning: {message}", file=sys.stderr)
 
 
+def _one_blas_thread() -> None:
+    """Give OpenBLAS one thread in this command's process (and the workers it forks).
+
+    Every simulation already runs with one BLAS thread (`tuning.simulation._simulate_serial`)
+    and the command's other linear algebra is on matrices of tens of rows, which threads do not
+    speed up. A second OpenBLAS thread only competes: each limit or fork restarts OpenBLAS's
+    threads, which then spin for a while (measured: two spinning threads in each of the two
+    processes through the first batch of 1,024 candidates they scored, which took 0.51 s
+    against 0.32 s with one thread). Only before NumPy is loaded (the variable is read then),
+    and not over a value the environment already sets.
+    """
+    if "numpy" not in sys.modules:
+        os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``tuning`` console script; returns the exit code."""
+    _one_blas_thread()
     argv = sys.argv[1:] if argv is None else argv
     parser = _parser()
     args = parser.parse_args(argv)
