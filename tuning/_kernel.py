@@ -55,7 +55,6 @@ from pathlib import Path
 from types import ModuleType
 from typing import Any
 
-import numpy as np
 from numba import types as nbt
 from numba.core import event as nb_event
 
@@ -453,14 +452,15 @@ def variants(
 
 
 def _form(batch: Any) -> str:
-    """The kind of linear variant a single system steps with: "modal", or "linear" (dense)."""
-    from tuning.modal import modal_form
-    from tuning.simulation import unstable
+    """The kind of linear variant a single system steps with: "modal", or "linear" (dense).
 
-    with np.errstate(all="ignore"):
-        if unstable(batch.A)[0]:
-            return "linear"  # not stepped at all
-        return "modal" if modal_form(batch, 0.01).ok[0] else "linear"
+    The choice does not depend on the step (`tuning.modal.modal_basis` decides by the
+    eigenvectors' condition and the decay), so any step will do here. An unstable system,
+    which is not stepped at all, gets "linear".
+    """
+    from tuning.modal import modal_form
+
+    return "modal" if modal_form(batch, 0.01).ok[0] else "linear"
 
 
 def prepare(
