@@ -21,6 +21,8 @@ from contextlib import contextmanager
 from typing import Any
 
 import joblib
+import numpy as np
+from numpy.typing import NDArray
 
 from tuning.errors import ConfigError
 
@@ -41,6 +43,21 @@ ARGS_KEPT = 4
 
 #: True in a worker forked by `local_pool` (it ignores Ctrl-C; its parent ends it)
 IN_FORKED_WORKER = False
+
+#: how fast a worker scores candidates relative to this process, per number of chunks of a
+#: batch, as measured on the batches before (`measured`); absent until measured
+_SPEED: dict[int, float] = {}
+
+#: the range a measured relative speed is kept in (a worker that seemed stalled or very fast
+#: on one batch still gets a share of the next)
+SPEED_RANGE = (0.25, 4.0)
+
+#: weight of the newest batch in the running estimate of the relative speed
+SPEED_WEIGHT = 0.5
+
+#: the grain of the split of a large batch, candidates: the linear kernel's narrow block
+#: (`tuning._kernel.spans`), so that no chunk pads a block with idle lanes
+GRAIN = 16
 
 
 def _forked_worker() -> None:
@@ -92,8 +109,49 @@ def submit(pool: Executor, fn: Callable[..., Any], *args: Any) -> Any:
         return pool.submit(fn, *args)
 
 
+def split(S: int, n: int) -> list[NDArray[np.intp]]:
+    """The indices of a batch of ``S`` candidates in ``n`` chunks: this process's first.
+
+    The workers' chunks are equal, and this process's chunk is sized so that it finishes
+    with them at the speeds `measured` on earlier batches: the processes of one machine do
+    not score equally fast (on a 2-core VM this process was, in some runs, 1.6× as slow as
+    its worker for the whole run; a laptop's efficiency cores are slower than its
+    performance cores), and a batch waits for its slowest chunk. The boundaries fall on
+    multiples of `GRAIN`, so that the kernel steps whole blocks, and each lane's numbers do
+    not depend on its chunk: the split changes only the speed. A batch under
+    ``4·n·GRAIN`` candidates, or one before any speed is measured, is split equally.
+    """
+    speed = _SPEED.get(n)
+    if n <= 1 or speed is None or S < 4 * n * GRAIN:
+        return np.array_split(np.arange(S), max(1, min(n, S)))
+    here = int(round(S / (1.0 + (n - 1) * speed) / GRAIN)) * GRAIN
+    # each worker keeps at least a grain, and so does this process
+    here = min(max(here, GRAIN), S - (n - 1) * GRAIN)
+    each = (S - here) / (n - 1)
+    cuts = [here + int(round(k * each / GRAIN)) * GRAIN for k in range(1, n - 1)]
+    return np.split(np.arange(S), [here, *cuts])
+
+
+def measured(n: int, sizes: list[int], seconds: list[float]) -> None:
+    """Record how long the ``n`` chunks of a batch took where they were scored, s.
+
+    ``sizes[0]`` and ``seconds[0]`` are this process's chunk, the others the workers': from
+    the submission of the chunk to its result's return, the transfers included, so that
+    this process's chunk comes out as long as a worker's round trip. The workers' mean rate
+    over this process's, clipped to `SPEED_RANGE`, updates the running estimate `split`
+    uses.
+    """
+    if len(sizes) != n or min(seconds) <= 0.0 or min(sizes) <= 0:
+        return
+    rates = [k / t for k, t in zip(sizes, seconds, strict=True)]
+    ratio = float(np.clip(np.mean(rates[1:]) / rates[0], *SPEED_RANGE))
+    old = _SPEED.get(n)
+    _SPEED[n] = ratio if old is None else (1.0 - SPEED_WEIGHT) * old + SPEED_WEIGHT * ratio
+
+
 def drop_local_pool(n: int) -> None:
     """End the forked workers of the pool of ``n`` (if any) and forget it."""
+    _SPEED.pop(n + 1, None)
     pool = _POOLS.pop(n, None)
     if pool is None:
         return

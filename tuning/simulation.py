@@ -18,6 +18,7 @@ are +inf.
 from __future__ import annotations
 
 import threading
+import time
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -28,6 +29,7 @@ from scipy.linalg import expm
 from threadpoolctl import ThreadpoolController
 
 from tuning import _kernel as kern
+from tuning import backend
 from tuning.controllers import IMC, PID, Block, structure_groups
 from tuning.criteria import NAMES
 from tuning.errors import ConfigError
@@ -215,8 +217,6 @@ def _interruptible(fn: Any, *args: Any) -> None:
     forked worker (`tuning.backend.local_pool`), which takes no signal its parent does not end
     it with, calls the kernel directly (a thread start less per call, ~0.4 ms).
     """
-    from tuning import backend
-
     if backend.IN_FORKED_WORKER:
         fn(*args)
         return
@@ -750,8 +750,6 @@ def _shared(
     joblib.externals.loky.process_executor.TerminatedWorkerError or BrokenProcessPool
         When a worker died (also one that died warming up): the caller may retry the batch.
     """
-    from tuning import backend
-
     n = len(parts) - 1
     pool = backend.local_pool(n)
     if pool is not None and not backend.started(pool):
@@ -760,15 +758,24 @@ def _shared(
         pool = _warm_loky(args, K, parts)
         if pool is None:  # not warm yet: all here
             return [_simulate_serial(*args, K[np.concatenate(parts)], traj)]
+    fresh = not backend.started(pool)
     key, blob = backend.packed(args)
     futures = []
+    arrived: dict[int, float] = {}  # when each worker's result was back here
     try:
-        for p in parts[1:]:
-            futures.append(
-                backend.submit(pool, backend.call_packed, _simulate_serial, key, blob, K[p], traj)
-            )
+        t0 = time.perf_counter()
+        for j, p in enumerate(parts[1:]):
+            f = backend.submit(pool, backend.call_packed, _simulate_serial, key, blob, K[p], traj)
+            f.add_done_callback(lambda _, j=j: arrived.setdefault(j, time.perf_counter()))
+            futures.append(f)
+        t1 = time.perf_counter()
         here = _simulate_serial(*args, K[parts[0]], traj)
-        return [here] + [f.result() for f in futures]
+        seconds = [time.perf_counter() - t1]
+        res = [here] + [f.result() for f in futures]
+        if not fresh:  # (the first batch of new workers pays for their start)
+            seconds += [arrived[j] - t0 for j in range(len(futures))]
+            backend.measured(len(parts), [len(p) for p in parts], seconds)
+        return res
     except BaseException:
         for f in futures:
             f.cancel()
@@ -781,10 +788,12 @@ def _shared(
 def _load_kernels(loop: Loop, scenario: Scenario, controller: Controller, batch: int) -> None:
     """Load in this process the kernel variants chunks of ``batch`` candidates will use.
 
-    A failure here is not an error: the variant is then loaded where it is first used.
+    Not the one-lane variants of a single response (about 10 ms each): a chunk does not use
+    them. A failure here is not an error: the variant is then loaded where it is first used.
     """
     try:
-        kern.load(kern.variants(loop, tuned=controller, batch=batch, m=len(_columns(scenario))))
+        found = kern.variants(loop, tuned=controller, batch=batch, m=len(_columns(scenario)))
+        kern.load([v for v in found if v[2] > 1])
     except Exception:  # noqa: BLE001  (an optimisation: the chunk loads what it needs)
         pass
 
@@ -862,11 +871,11 @@ def simulate(
         raw, stable, y, u = _simulate_serial(loop, scenario, controller, K, trajectories)
     else:
         K = np.atleast_2d(np.asarray(K, dtype=float))
-        parts = np.array_split(np.arange(S), n_chunks)
         args = (loop, scenario, controller)
         if _default_backend():
-            res = _shared(args, K, parts, trajectories)
+            res = _shared(args, K, backend.split(S, n_chunks), trajectories)
         else:  # a backend the caller chose (Dask): every chunk goes to it
+            parts = np.array_split(np.arange(S), n_chunks)
             res = Parallel(n_jobs=n_chunks)(
                 delayed(_simulate_serial)(*args, K[p], trajectories) for p in parts
             )

@@ -1,0 +1,96 @@
+"""How a batch is split over the processes that score it (`tuning.backend.split`)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tuning import backend
+from tuning.controllers import PID
+from tuning.loop import Loop
+from tuning.plant import QuarterCar
+from tuning.scenario import Scenario
+from tuning.signals import constant
+from tuning.simulation import simulate
+
+LOOP = Loop(QuarterCar().linear_plant(), 10.0, 30.0)  # the paper's actuator and sensor
+
+
+@pytest.fixture
+def speeds(monkeypatch):
+    """A fresh table of measured speeds, restored afterwards."""
+    table: dict[int, float] = {}
+    monkeypatch.setattr(backend, "_SPEED", table)
+    return table
+
+
+def _sizes(parts):
+    return [len(p) for p in parts]
+
+
+def _covers(parts, S):
+    return np.array_equal(np.concatenate(parts), np.arange(S))
+
+
+def test_equal_chunks_until_a_speed_is_measured(speeds):
+    parts = backend.split(1024, 2)
+    assert _sizes(parts) == [512, 512] and _covers(parts, 1024)
+    assert _sizes(backend.split(1000, 3)) == [334, 333, 333]
+
+
+@pytest.mark.parametrize(
+    ("n", "speed", "S"),
+    [(2, 1.6, 1024), (2, 0.25, 1024), (2, 4.0, 1024), (3, 0.5, 1000), (4, 2.0, 20000)],
+)
+def test_this_process_gets_its_share_of_the_measured_speeds(speeds, n, speed, S):
+    # the chunk here is S / (1 + (n - 1) speed) (the workers together score (n - 1) speed
+    # times as fast), to the nearest multiple of the grain; the workers share the rest in
+    # equal chunks to the grain, and the last takes what remains
+    speeds[n] = speed
+    parts = backend.split(S, n)
+    assert len(parts) == n and _covers(parts, S)
+    g = backend.GRAIN
+    assert abs(len(parts[0]) - S / (1 + (n - 1) * speed)) <= g / 2
+    assert all(len(p) % g == 0 for p in parts[:-1])
+    each = (S - len(parts[0])) / (n - 1)
+    assert all(abs(len(p) - each) <= g for p in parts[1:])
+
+
+def test_small_batches_are_split_equally(speeds):
+    # below 4 n GRAIN candidates a measured speed is not used: equal chunks, as before
+    speeds[2] = 4.0
+    assert _sizes(backend.split(4 * 2 * backend.GRAIN - 1, 2)) == [64, 63]
+
+
+def test_measured_speed_is_a_running_mean_kept_in_range(speeds):
+    # rates k / t: this process 500 / 0.05 = 10,000/s, the worker 524 / 0.0262 = 20,000/s:
+    # ratio 2; then ratio 1 (both 10,000/s): the running estimate (1 - w) 2 + w 1
+    backend.measured(2, [500, 524], [0.05, 0.0262])
+    assert speeds[2] == pytest.approx(2.0, rel=1e-12)
+    backend.measured(2, [500, 500], [0.05, 0.05])
+    w = backend.SPEED_WEIGHT
+    assert speeds[2] == pytest.approx((1 - w) * 2.0 + w * 1.0, rel=1e-12)
+    speeds.clear()
+    backend.measured(2, [500, 500], [0.05, 1e-6])  # a worker seemingly 5e4 times as fast
+    assert speeds[2] == backend.SPEED_RANGE[1]
+    backend.measured(2, [500, 500], [0.05, 0.0])  # no time: not a measurement
+    assert speeds[2] == backend.SPEED_RANGE[1]
+
+
+def test_an_uneven_split_changes_no_number(speeds):
+    # the split is timing-dependent, the numbers must not be: a lane of the kernel does the
+    # same operations in the same order whatever its chunk (`tuning._kernel.spans`), and the
+    # modal form is built per candidate; so bit for bit against one process
+    rng = np.random.default_rng(3)
+    K = np.column_stack(
+        [10 ** rng.uniform(3, 5, 1024), rng.uniform(5, 80, 1024), rng.uniform(0, 8, 1024)]
+    )
+    sc = Scenario("1", 30.0, 0.01, setpoint=constant(0.05))
+    serial = simulate(LOOP, sc, PID(), K)
+    for speed in (0.4, 2.5):
+        speeds[2] = speed
+        assert len(backend.split(1024, 2)[0]) != 512
+        par = simulate(LOOP, sc, PID(), K, n_jobs=2)
+        for k in serial.criteria:
+            np.testing.assert_array_equal(serial[k], par[k], err_msg=k)
+        np.testing.assert_array_equal(serial.stable, par.stable)
