@@ -11,11 +11,13 @@ asks them whether a batch is already recorded.
 
 from __future__ import annotations
 
+import signal
 import sys
 import time
 import warnings
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures.process import BrokenProcessPool
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -147,6 +149,29 @@ def _exact_ride(problem: Problem) -> bool:
         and not obj.trajectories
         and ride.stationary_applies(problem.loop, problem.scenario, problem.structure)
     )
+
+
+#: the signals that stop a run (`tuning.session`): held back while a batch is recorded
+_STOPPING = {signal.SIGINT, signal.SIGTERM}
+
+
+@contextmanager
+def _signals_held() -> Iterator[None]:
+    """SIGINT and SIGTERM held back in this thread for the block (POSIX), delivered after.
+
+    A run stopped by a signal reports the best of its history (`tuning.session`); a signal
+    that interrupted the recording of a batch between its history and its best would leave
+    a history with a better candidate than the best reported (seen once in seven stopped
+    runs). Where threads cannot hold signals back (Windows), the block runs as it is.
+    """
+    if not hasattr(signal, "pthread_sigmask"):
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, _STOPPING)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 def _is_worker_death(exc: BaseException) -> bool:
@@ -563,18 +588,19 @@ class Problem:
         c = C[:, 0].copy()
         costs[:n] = C
         violation[:n] = v
-        self.history.K.append(Kb)
-        self.history.cost.append(c)
-        if m > 1:
-            self.history.costs.append(C)
-        self.history.batch.append(np.full(n, self.n_batches))
-        self.history.penalised.append(bad)
-        self.history.reason.append(why)
-        self.history.violation.append(np.asarray(v, dtype=float))
-        self.history.time.append(np.full(n, time.perf_counter() - self.t0))
-        self.n_evals += n
-        self.n_batches += 1
-        self._update_best(Kb, c, np.asarray(v, dtype=float))
+        with _signals_held():  # the history, the counts and the best so far agree
+            self.history.K.append(Kb)
+            self.history.cost.append(c)
+            if m > 1:
+                self.history.costs.append(C)
+            self.history.batch.append(np.full(n, self.n_batches))
+            self.history.penalised.append(bad)
+            self.history.reason.append(why)
+            self.history.violation.append(np.asarray(v, dtype=float))
+            self.history.time.append(np.full(n, time.perf_counter() - self.t0))
+            self.n_evals += n
+            self.n_batches += 1
+            self._update_best(Kb, c, np.asarray(v, dtype=float))
         for recorder in self.recorders:
             recorder.record(self, Kb, c, bad, why)
         return costs, violation
