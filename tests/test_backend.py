@@ -94,3 +94,53 @@ def test_an_uneven_split_changes_no_number(speeds):
         for k in serial.criteria:
             np.testing.assert_array_equal(serial[k], par[k], err_msg=k)
         np.testing.assert_array_equal(serial.stable, par.stable)
+
+
+def _fail(message):
+    raise ValueError(message)
+
+
+def _pid_and_sum(a, b):
+    import os
+
+    return os.getpid(), a + b
+
+
+def _unpicklable():
+    return lambda: None
+
+
+@pytest.mark.skipif(not backend.FORK, reason="workers are forked on Linux only")
+def test_forked_workers_answer_raise_and_report_their_death():
+    import os
+    import signal
+    from concurrent.futures.process import BrokenProcessPool
+
+    pool = backend.Forked(2)
+    procs = []
+    try:
+        assert not pool.started
+        pool.send(0, _pid_and_sum, 2, 3)
+        pool.send(1, _pid_and_sum, 4, 5)
+        (pid0, s0), (pid1, s1) = pool.receive(0), pool.receive(1)
+        assert (s0, s1) == (5, 9) and pool.started
+        assert len({pid0, pid1, os.getpid()}) == 3  # two processes, neither this one
+        procs = list(pool._procs)
+        # a task's exception comes back as itself; the worker goes on answering
+        pool.send(0, _fail, "bad input")
+        with pytest.raises(ValueError, match="bad input"):
+            pool.receive(0)
+        pool.send(0, _unpicklable)
+        with pytest.raises(RuntimeError, match="did not pickle"):
+            pool.receive(0)
+        pool.send(0, _pid_and_sum, 1, 1)
+        assert pool.receive(0) == (pid0, 2)
+        # a worker killed in the middle of a batch: its pipe closes, the parent is told
+        os.kill(pid1, signal.SIGKILL)
+        pool._procs[1].join(10)
+        with pytest.raises(BrokenProcessPool, match="worker process died"):
+            pool.send(1, _pid_and_sum, 1, 1)
+            pool.receive(1)
+    finally:
+        pool.close()
+    assert not pool.started and not any(p.is_alive() for p in procs)

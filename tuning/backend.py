@@ -14,9 +14,11 @@ import multiprocessing
 import pickle
 import signal
 import sys
+import time
 import warnings
 from collections.abc import Callable, Iterator
-from concurrent.futures import Executor, ProcessPoolExecutor
+from concurrent.futures import Executor
+from concurrent.futures.process import BrokenProcessPool
 from contextlib import contextmanager
 from typing import Any
 
@@ -33,7 +35,7 @@ BACKENDS = ("loky", "dask")
 FORK = sys.platform.startswith("linux")
 
 #: the pools of forked workers of this process, by number of workers
-_POOLS: dict[int, ProcessPoolExecutor] = {}
+_POOLS: dict[int, Forked] = {}
 
 #: in a worker: the arguments of recent calls, unpickled, by the digest of their pickle
 _ARGS: dict[bytes, tuple] = {}
@@ -74,39 +76,140 @@ def _forked_worker() -> None:
     IN_FORKED_WORKER = True
 
 
-def local_pool(n: int) -> ProcessPoolExecutor | None:
+class Forked:
+    """``n`` worker processes forked from this one, each answering on a pipe of its own.
+
+    A batch sends one task to each worker and reads one answer back (`send`, `receive`),
+    from the calling thread, which scores its own chunk in between. No queue thread stands
+    between them, as in a ProcessPoolExecutor, whose queue and feeder threads wait for the
+    GIL while this thread prepares its chunk: with the executor the worker began its chunk
+    1.3–2 ms after this process did, with a pipe 0.1 ms (20,000 candidates in batches of
+    1,024 are 20 such waits). The workers are forked at the first `send`. A worker that
+    died is found when its pipe closes: `receive` (or `send`) raises BrokenProcessPool.
+    """
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+        self._procs: list[multiprocessing.process.BaseProcess] = []
+        self._conns: list[Any] = []
+
+    @property
+    def started(self) -> bool:
+        """Whether the workers have been forked."""
+        return bool(self._procs)
+
+    def _start(self) -> None:
+        ctx = multiprocessing.get_context("fork")
+        with warnings.catch_warnings():
+            # Python 3.12 warns of forking with threads; this process's threads then are
+            # BLAS's idle pool and finished kernel threads: none holds a lock a worker takes
+            warnings.filterwarnings("ignore", message=".*fork", category=DeprecationWarning)
+            for _ in range(self.n):
+                here, there = ctx.Pipe()
+                proc = ctx.Process(target=_serve, args=(there, [*self._conns, here]), daemon=True)
+                proc.start()
+                there.close()  # the worker's end lives in the worker alone: EOF at its death
+                self._procs.append(proc)
+                self._conns.append(here)
+
+    def send(self, j: int, fn: Callable[..., Any], *args: Any) -> None:
+        """Give worker ``j`` the task ``fn(*args)`` (pickled; forks the workers first)."""
+        if not self._procs:
+            self._start()
+        blob = pickle.dumps((fn, args), protocol=pickle.HIGHEST_PROTOCOL)
+        try:
+            self._conns[j].send_bytes(blob)
+        except OSError:
+            raise BrokenProcessPool(self._died(j)) from None
+
+    def receive(self, j: int) -> Any:
+        """The answer of worker ``j`` to its task; the task's exception is raised here."""
+        try:
+            ok, value = pickle.loads(self._conns[j].recv_bytes())
+        except (EOFError, OSError):
+            raise BrokenProcessPool(self._died(j)) from None
+        if not ok:
+            raise value
+        return value
+
+    def _died(self, j: int) -> str:
+        code = self._procs[j].exitcode if j < len(self._procs) else None
+        how = f" (exit code {code})" if code is not None else ""
+        return f"a worker process died{how}"
+
+    def close(self) -> None:
+        """End the workers (at once: one may be in the middle of a long chunk)."""
+        for proc in self._procs:
+            if proc.is_alive():
+                proc.terminate()
+        for conn in self._conns:
+            conn.close()
+        for proc in self._procs:
+            proc.join(1.0)
+        self._procs, self._conns = [], []
+
+
+def _serve(conn: Any, inherited: list[Any]) -> None:
+    """A forked worker: answer the tasks of its pipe until the parent closes it."""
+    _forked_worker()
+    for c in inherited:  # the parent's ends, this one's included: EOF when the parent goes
+        c.close()
+    while True:
+        try:
+            fn, args = pickle.loads(conn.recv_bytes())
+        except (EOFError, OSError):
+            return
+        try:
+            answer = (True, fn(*args))
+        except BaseException as exc:  # noqa: BLE001  (raised again in the parent)
+            answer = (False, exc)
+        try:
+            blob = pickle.dumps(answer, protocol=pickle.HIGHEST_PROTOCOL)
+        except Exception as exc:  # noqa: BLE001  (an answer that does not pickle)
+            blob = pickle.dumps((False, RuntimeError(f"a worker's answer did not pickle: {exc}")))
+        conn.send_bytes(blob)
+
+
+class Pooled:
+    """The `Forked` interface over an executor (loky's reusable one, where fork is not used)."""
+
+    def __init__(self, executor: Executor) -> None:
+        self.executor = executor
+        self._futures: dict[int, Any] = {}
+
+    @property
+    def started(self) -> bool:
+        """Always: the executor was warmed up before it is used (`tuning.simulation`)."""
+        return True
+
+    def send(self, j: int, fn: Callable[..., Any], *args: Any) -> None:
+        """Submit ``fn(*args)`` as the task of chunk ``j``."""
+        self._futures[j] = self.executor.submit(fn, *args)
+
+    def receive(self, j: int) -> Any:
+        """The result of chunk ``j``'s task."""
+        return self._futures.pop(j).result()
+
+    def cancel(self) -> None:
+        """Cancel the tasks not yet started."""
+        for f in self._futures.values():
+            f.cancel()
+        self._futures.clear()
+
+
+def local_pool(n: int) -> Forked | None:
     """``n`` worker processes forked from this one, or None where they are not (`FORK`).
 
-    The pool is made once per process and kept; its workers are forked at its first task,
-    from the calling thread. A pool whose worker died is broken: `drop_local_pool` it, and
-    the next call forks new workers.
+    The pool is made once per process and kept; its workers are forked at its first task.
+    A pool whose worker died is broken: `drop_local_pool` it, and the next call forks new
+    workers.
     """
     if not FORK:
         return None
     pool = _POOLS.get(n)
     if pool is None:
-        pool = ProcessPoolExecutor(
-            n, mp_context=multiprocessing.get_context("fork"), initializer=_forked_worker
-        )
-        _POOLS[n] = pool
+        pool = _POOLS[n] = Forked(n)
     return pool
-
-
-def started(pool: Executor) -> bool:
-    """Whether the worker processes of a pool of `local_pool` have been forked yet."""
-    return bool(getattr(pool, "_processes", None))
-
-
-def submit(pool: Executor, fn: Callable[..., Any], *args: Any) -> Any:
-    """``pool.submit(fn, *args)``, without Python 3.12's warning about forking with threads.
-
-    The threads of this process at that moment are BLAS's idle pool (every batch runs with
-    one BLAS thread, `tuning.simulation._simulate_serial`) and a pool's own helper threads:
-    none holds a lock a forked worker takes.
-    """
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", message=".*fork", category=DeprecationWarning)
-        return pool.submit(fn, *args)
 
 
 def split(S: int, n: int) -> list[NDArray[np.intp]]:
@@ -135,11 +238,10 @@ def split(S: int, n: int) -> list[NDArray[np.intp]]:
 def measured(n: int, sizes: list[int], seconds: list[float]) -> None:
     """Record how long the ``n`` chunks of a batch took where they were scored, s.
 
-    ``sizes[0]`` and ``seconds[0]`` are this process's chunk, the others the workers': from
-    the submission of the chunk to its result's return, the transfers included, so that
-    this process's chunk comes out as long as a worker's round trip. The workers' mean rate
-    over this process's, clipped to `SPEED_RANGE`, updates the running estimate `split`
-    uses.
+    ``sizes[0]`` and ``seconds[0]`` are this process's chunk, the others the workers' (their
+    own time for it, `call_packed`; a task's transfer through a `Forked` pipe takes about
+    0.1 ms). The workers' mean rate over this process's, clipped to `SPEED_RANGE`, updates
+    the running estimate `split` uses.
     """
     if len(sizes) != n or min(seconds) <= 0.0 or min(sizes) <= 0:
         return
@@ -153,13 +255,8 @@ def drop_local_pool(n: int) -> None:
     """End the forked workers of the pool of ``n`` (if any) and forget it."""
     _SPEED.pop(n + 1, None)
     pool = _POOLS.pop(n, None)
-    if pool is None:
-        return
-    processes = list((getattr(pool, "_processes", None) or {}).values())
-    pool.shutdown(wait=False, cancel_futures=True)
-    for p in processes:
-        if p.is_alive():
-            p.terminate()
+    if pool is not None:
+        pool.close()
 
 
 def packed(args: tuple) -> tuple[bytes, bytes]:
@@ -168,20 +265,22 @@ def packed(args: tuple) -> tuple[bytes, bytes]:
     return hashlib.blake2b(blob, digest_size=16).digest(), blob
 
 
-def call_packed(fn: Callable[..., Any], key: bytes, blob: bytes, *rest: Any) -> Any:
-    """In a worker: ``fn(*args, *rest)`` with ``args`` unpickled from ``blob`` once per ``key``.
+def call_packed(fn: Callable[..., Any], key: bytes, blob: bytes, *rest: Any) -> tuple[Any, float]:
+    """In a worker: ``fn(*args, *rest)`` and its time there, s (for `measured`).
 
-    The loop, scenario and controller are the same for every chunk of a run: unpickled once,
-    they keep what they computed (the scenario's samples, the loop's matrices) from one chunk
-    to the next instead of recomputing it for each (about 2 ms a chunk).
+    ``args`` is unpickled from ``blob`` once per ``key``: the loop, scenario and controller
+    are the same for every chunk of a run, and unpickled once they keep what they computed
+    (the scenario's samples, the loop's matrices) from one chunk to the next instead of
+    recomputing it for each (about 2 ms a chunk).
     """
+    t0 = time.perf_counter()
     args = _ARGS.get(key)
     if args is None:
         args = pickle.loads(blob)
         while len(_ARGS) >= ARGS_KEPT:
             _ARGS.pop(next(iter(_ARGS)))
         _ARGS[key] = args
-    return fn(*args, *rest)
+    return fn(*args, *rest), time.perf_counter() - t0
 
 
 @contextmanager

@@ -751,38 +751,36 @@ def _shared(
         When a worker died (also one that died warming up): the caller may retry the batch.
     """
     n = len(parts) - 1
-    pool = backend.local_pool(n)
-    if pool is not None and not backend.started(pool):
+    pool: backend.Forked | backend.Pooled | None = backend.local_pool(n)
+    if pool is not None and not pool.started:
         _load_kernels(*args, len(parts[1]))  # before the fork: the workers inherit them
     if pool is None:
-        pool = _warm_loky(args, K, parts)
-        if pool is None:  # not warm yet: all here
+        executor = _warm_loky(args, K, parts)
+        if executor is None:  # not warm yet: all here
             return [_simulate_serial(*args, K[np.concatenate(parts)], traj)]
-    fresh = not backend.started(pool)
+        pool = backend.Pooled(executor)
+    fresh = not pool.started
     key, blob = backend.packed(args)
-    futures = []
-    arrived: dict[int, float] = {}  # when each worker's result was back here
     try:
-        t0 = time.perf_counter()
         for j, p in enumerate(parts[1:]):
-            f = backend.submit(pool, backend.call_packed, _simulate_serial, key, blob, K[p], traj)
-            f.add_done_callback(lambda _, j=j: arrived.setdefault(j, time.perf_counter()))
-            futures.append(f)
-        t1 = time.perf_counter()
-        here = _simulate_serial(*args, K[parts[0]], traj)
-        seconds = [time.perf_counter() - t1]
-        res = [here] + [f.result() for f in futures]
-        if not fresh:  # (the first batch of new workers pays for their start)
-            seconds += [arrived[j] - t0 for j in range(len(futures))]
-            backend.measured(len(parts), [len(p) for p in parts], seconds)
-        return res
+            pool.send(j, backend.call_packed, _simulate_serial, key, blob, K[p], traj)
+        t0 = time.perf_counter()
+        res = [_simulate_serial(*args, K[parts[0]], traj)]
+        seconds = [time.perf_counter() - t0]
+        for j in range(n):
+            r_, s_ = pool.receive(j)
+            res.append(r_)
+            seconds.append(s_)
     except BaseException:
-        for f in futures:
-            f.cancel()
+        if isinstance(pool, backend.Pooled):
+            pool.cancel()
         # a worker died, or the run is interrupted: end the forked workers (a worker may be
         # in the middle of a long chunk); the next batch forks new ones
         backend.drop_local_pool(n)
         raise
+    if not fresh:  # (the first batch of new workers pays for their start)
+        backend.measured(len(parts), [len(p) for p in parts], seconds)
+    return res
 
 
 def _load_kernels(loop: Loop, scenario: Scenario, controller: Controller, batch: int) -> None:
