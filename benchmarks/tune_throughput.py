@@ -6,20 +6,26 @@ processes, exactly as a user runs it)::
     tuning tune configs/paper.toml --tuner random --objective iae --budget 20000 --jobs J --json
 
 for J = 2 and 1 on the linear path, and the same with ``--set actuator.limits=[-L, L]`` (the
-sampled-data path: digital PID, saturation) for J = 2 and 1. The command runs the package of
-this working tree (``PYTHONPATH`` set to it: an installed copy may be older). The rate of a run
-is its own ``n_evals / wall_time_s`` from the JSON it prints (the tuner's run, worker start-up
-included, the interpreter's start-up and config loading not); ``process_s`` is the whole
-command's wall time and ``cpu_s`` the processor time of the command and its workers (so
-``cpu_s / process_s`` is how many cores it kept busy on average). The baseline is timed in
-the same run, in three slices (before, between and after the tuning runs) so that a change of
-the machine's speed meanwhile shows: python-control's ``feedback`` + ``forced_response`` for
-one candidate at a time on the same scenario (scenario 1: 300 s at 0.01 s, 30,001 samples)
-and the IAE of its error, candidates drawn as the random tuner draws them (the same bounds).
+sampled-data path: digital PID, saturation) for J = 2 and 1: the four runs make a round, and
+the rounds are repeated (``--repeat``, 3), so that the figures are the medians of runs
+interleaved with one another (on this VM one run of the same command differs from the next by
+up to 20 %, and a ratio of two single runs by more). The command runs the package of this
+working tree (``PYTHONPATH`` set to it: an installed copy may be older). The rate of a run is
+its own ``n_evals / wall_time_s`` from the JSON it prints (the tuner's run, worker start-up
+and the kernels' first load included, the interpreter's start-up and config loading not);
+``process_s`` is the whole command's wall time and ``cpu_s`` the processor time of the
+command and its workers (so ``cpu_s / process_s`` is how many cores it kept busy on average).
+The baseline is timed in the same run, in slices before, between and after the rounds, so
+that a change of the machine's speed meanwhile shows: python-control's ``feedback`` +
+``forced_response`` for one candidate at a time on the same scenario (scenario 1: 300 s at
+0.01 s, 30,001 samples) and the IAE of its error, candidates drawn as the random tuner draws
+them (the same bounds). The figures are the median rates of each kind of run over the rounds,
+over the baseline's rate; ``per_round`` gives each round's speed-ups, their spread.
 How much of the machine other processes used just before is sampled from ``/proc/stat``
 (quiet: less than a quarter of a core).
 
-    python benchmarks/tune_throughput.py [--budget N] [--baseline N] [--limit L] [--out FILE]
+    python benchmarks/tune_throughput.py [--budget N] [--baseline N] [--limit L] [--repeat R]
+                                         [--out FILE]
 
 Prints one JSON document and writes it to ``benchmarks/results/tune_throughput.json``.
 """
@@ -47,6 +53,9 @@ RESULT = ROOT / "benchmarks" / "results" / "tune_throughput.json"
 
 #: the goals of issue 10, as ratios to the python-control loop and of 2 workers to 1
 GOALS = {"linear_x_python_control": 1000.0, "sampled_x_python_control": 500.0, "speedup_2_1": 1.7}
+
+#: the runs of a round, in order: the linear path on 2 and 1 processes, then the sampled
+KINDS = ("linear_jobs2", "linear_jobs1", "sampled_jobs2", "sampled_jobs1")
 
 
 def busy_cores(seconds: float = 1.0) -> float:
@@ -151,8 +160,11 @@ def main() -> None:
     ap.add_argument("--budget", type=int, default=20_000, help="evaluations per tuning run")
     ap.add_argument("--baseline", type=int, default=24, help="python-control candidates")
     ap.add_argument("--limit", type=float, default=5000.0, help="actuator limit, N")
+    ap.add_argument("--repeat", type=int, default=3, help="rounds of the four runs")
     ap.add_argument("--out", type=Path, default=RESULT, help="where to write the JSON")
     args = ap.parse_args()
+    if args.repeat < 1 or args.baseline < args.repeat + 1:
+        ap.error("--repeat must be >= 1 and --baseline >= repeat + 1 (a baseline slice each)")
     busy = busy_cores()
     load_before = os.getloadavg()
     # warm-up: compile (or load) every kernel variant the runs need, and the baseline's imports
@@ -161,19 +173,18 @@ def main() -> None:
     K = candidates(args.baseline, seed=1)
     warnings.filterwarnings("ignore", category=RuntimeWarning)  # unstable candidates overflow
     python_control_seconds(K[:1])
-    slices = np.array_split(np.arange(args.baseline), 3)
+    slices = np.array_split(np.arange(args.baseline), args.repeat + 1)
     pc_s = [python_control_seconds(K[slices[0]])]
-    runs = {
-        "linear_jobs2": tune(args.budget, 2, None),
-        "linear_jobs1": tune(args.budget, 1, None),
-    }
-    pc_s.append(python_control_seconds(K[slices[1]]))
-    runs["sampled_jobs2"] = tune(args.budget, 2, args.limit)
-    runs["sampled_jobs1"] = tune(args.budget, 1, args.limit)
-    pc_s.append(python_control_seconds(K[slices[2]]))
+    runs: dict[str, list[dict[str, object]]] = {k: [] for k in KINDS}
+    for r in range(args.repeat):  # rounds: the four runs, then a slice of the baseline
+        for kind in KINDS:
+            jobs = 2 if kind.endswith("2") else 1
+            runs[kind].append(tune(args.budget, jobs, args.limit if "sampled" in kind else None))
+        pc_s.append(python_control_seconds(K[slices[r + 1]]))
     pc_rates = [len(sl) / s for sl, s in zip(slices, pc_s, strict=True)]
     pc = args.baseline / sum(pc_s)
-    rate = {k: v["candidates_per_s"] for k, v in runs.items()}
+    # the figures from the median rate of each kind of run over the rounds
+    rate = {k: float(np.median([v["candidates_per_s"] for v in runs[k]])) for k in KINDS}
     figures = {
         "linear_x_python_control": rate["linear_jobs2"] / pc,
         "sampled_x_python_control": rate["sampled_jobs2"] / pc,
@@ -182,12 +193,22 @@ def main() -> None:
         "linear_jobs1_x_python_control": rate["linear_jobs1"] / pc,
         "sampled_jobs1_x_python_control": rate["sampled_jobs1"] / pc,
     }
+
+    def each(a: str, b: str) -> list[float]:  # a ratio in each round (its spread)
+        pairs = zip(runs[a], runs[b], strict=True)
+        return [x["candidates_per_s"] / y["candidates_per_s"] for x, y in pairs]
+
+    per_round = {
+        "speedup_2_1": each("linear_jobs2", "linear_jobs1"),
+        "sampled_speedup_2_1": each("sampled_jobs2", "sampled_jobs1"),
+    }
     doc = {
         "benchmark": "tune_throughput",
         "budget": args.budget,
         "how": "the tuning runs are the `tuning` command in a subprocess; rate = n_evals / "
         "wall_time_s of its --json; baseline: python-control feedback + forced_response, one "
-        "candidate at a time, scenario 1 (30,001 samples), timed in three slices",
+        "candidate at a time, scenario 1 (30,001 samples), timed in slices between the "
+        "rounds; figures from the median rate of each kind of run",
         "machine": {
             "cpus": os.cpu_count(),
             "processor": platform.processor() or platform.machine(),
@@ -206,8 +227,10 @@ def main() -> None:
         },
         "actuator_limit_N": args.limit,
         "limit_binds_share_of_stable": saturated_share(args.limit),
+        "rounds": args.repeat,
         "runs": runs,
         "figures": figures,
+        "per_round": per_round,
         "goals": GOALS,
         "met": {k: bool(figures[k] >= v) for k, v in GOALS.items()},
     }
