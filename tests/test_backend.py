@@ -144,3 +144,66 @@ def test_forked_workers_answer_raise_and_report_their_death():
     finally:
         pool.close()
     assert not pool.started and not any(p.is_alive() for p in procs)
+
+
+class _TwoArgsError(Exception):
+    def __init__(self, a, b):
+        super().__init__(f"{a}/{b}")
+
+
+def _raise_two_args():
+    raise _TwoArgsError(1, 2)
+
+
+@pytest.mark.skipif(not backend.FORK, reason="workers are forked on Linux only")
+def test_a_worker_exception_comes_with_its_traceback():
+    pool = backend.Forked(1)
+    try:
+        pool.send(0, _fail, "bad input")
+        with pytest.raises(ValueError, match="bad input") as info:
+            pool.receive(0)
+        cause = info.value.__cause__
+        assert isinstance(cause, backend.InWorkerError) and "in _fail" in str(cause)
+        # one that pickles but would not unpickle here arrives as what it was, in words
+        # (or as itself, where a library makes such exceptions unpickle: tblib, which Dask's
+        # distributed installs, does)
+        pool.send(0, _raise_two_args)
+        with pytest.raises((RuntimeError, _TwoArgsError), match="1/2") as info:
+            pool.receive(0)
+        assert isinstance(info.value, _TwoArgsError) or "_TwoArgsError: 1/2" in str(info.value)
+    finally:
+        pool.close()
+
+
+def test_threads_that_simulate_at_once_take_turns():
+    # one pool of workers per process, one pipe per worker: two threads scoring batches at
+    # once must not read each other's answers (bit for bit against one process, as above)
+    import threading
+
+    rng = np.random.default_rng(4)
+    Ks = [
+        np.column_stack(
+            [10 ** rng.uniform(3, 5, 256), rng.uniform(5, 80, 256), rng.uniform(0, 8, 256)]
+        )
+        for _ in range(2)
+    ]
+    sc = Scenario("1", 10.0, 0.01, setpoint=constant(0.05))
+    refs = [simulate(LOOP, sc, PID(), K)["ise"] for K in Ks]
+    wrong: list[str] = []
+
+    def run(i):
+        for _ in range(8):
+            try:
+                got = simulate(LOOP, sc, PID(), Ks[i], n_jobs=2)["ise"]
+                if not np.array_equal(got, refs[i]):
+                    wrong.append(f"thread {i}: other numbers")
+            except Exception as exc:  # noqa: BLE001  (reported by the assertion)
+                wrong.append(f"thread {i}: {type(exc).__name__}: {exc}")
+
+    threads = [threading.Thread(target=run, args=(i,), daemon=True) for i in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(60)  # (16 batches of 256 take about 2 s)
+    assert not any(t.is_alive() for t in threads), "a thread hung waiting for its answer"
+    assert not wrong, wrong[:3]

@@ -1,10 +1,11 @@
 """Where batches (and comparison cells) are scored: local processes, or a Dask cluster.
 
 A batch split over ``--jobs`` processes is scored by this process and ``n − 1`` workers. On
-Linux the workers are forked from this process (`local_pool`): they start with its modules
-imported and its kernels loaded, in milliseconds. A fresh worker interpreter (loky's, the
-only kind elsewhere) first spends about 0.8 s of a core importing NumPy, SciPy and numba and
-loading the kernels, a fifth of a whole 20,000-candidate tuning run on two cores.
+Linux the workers are forked from this process (`local_pool`, `Forked`): they start with its
+modules imported and its kernels loaded, in milliseconds. A fresh worker interpreter (loky's,
+the only kind elsewhere) first spends about 0.8 s of a core importing NumPy, SciPy and numba
+and loading the kernels, a fifth of a whole 20,000-candidate tuning run on two cores. The
+chunks of a batch follow the speeds the processes showed on the batches before (`split`).
 """
 
 from __future__ import annotations
@@ -14,12 +15,14 @@ import multiprocessing
 import pickle
 import signal
 import sys
+import threading
 import time
+import traceback
 import warnings
 from collections.abc import Callable, Iterator
 from concurrent.futures import Executor
 from concurrent.futures.process import BrokenProcessPool
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 from typing import Any
 
 import joblib
@@ -76,6 +79,10 @@ def _forked_worker() -> None:
     IN_FORKED_WORKER = True
 
 
+class InWorkerError(Exception):
+    """The traceback of an exception raised in a worker, as its cause here (``--debug``)."""
+
+
 class Forked:
     """``n`` worker processes forked from this one, each answering on a pipe of its own.
 
@@ -86,10 +93,14 @@ class Forked:
     1.3–2 ms after this process did, with a pipe 0.1 ms (20,000 candidates in batches of
     1,024 are 20 such waits). The workers are forked at the first `send`. A worker that
     died is found when its pipe closes: `receive` (or `send`) raises BrokenProcessPool.
+    One batch at a time: a thread holds `lock` from its first `send` to its last
+    `receive` (threads of one process that simulate at once take turns).
     """
 
     def __init__(self, n: int) -> None:
         self.n = n
+        self.lock = threading.Lock()
+        self.closed = False
         self._procs: list[multiprocessing.process.BaseProcess] = []
         self._conns: list[Any] = []
 
@@ -106,7 +117,11 @@ class Forked:
             warnings.filterwarnings("ignore", message=".*fork", category=DeprecationWarning)
             for _ in range(self.n):
                 here, there = ctx.Pipe()
-                proc = ctx.Process(target=_serve, args=(there, [*self._conns, here]), daemon=True)
+                # the worker closes every parent end it inherits (of every pool of this
+                # process, its own included): each pipe sees EOF when its holder goes
+                ends = [c for pool in _POOLS.values() for c in pool._conns]
+                ends += [c for c in self._conns if c not in ends] + [here]
+                proc = ctx.Process(target=_serve, args=(there, ends), daemon=True)
                 proc.start()
                 there.close()  # the worker's end lives in the worker alone: EOF at its death
                 self._procs.append(proc)
@@ -114,6 +129,8 @@ class Forked:
 
     def send(self, j: int, fn: Callable[..., Any], *args: Any) -> None:
         """Give worker ``j`` the task ``fn(*args)`` (pickled; forks the workers first)."""
+        if self.closed:  # another thread's batch ended this pool: its workers are gone
+            raise BrokenProcessPool("the worker processes were ended")
         if not self._procs:
             self._start()
         blob = pickle.dumps((fn, args), protocol=pickle.HIGHEST_PROTOCOL)
@@ -125,11 +142,11 @@ class Forked:
     def receive(self, j: int) -> Any:
         """The answer of worker ``j`` to its task; the task's exception is raised here."""
         try:
-            ok, value = pickle.loads(self._conns[j].recv_bytes())
+            ok, value, trace = pickle.loads(self._conns[j].recv_bytes())
         except (EOFError, OSError):
             raise BrokenProcessPool(self._died(j)) from None
         if not ok:
-            raise value
+            raise value from InWorkerError(trace)
         return value
 
     def _died(self, j: int) -> str:
@@ -139,6 +156,7 @@ class Forked:
 
     def close(self) -> None:
         """End the workers (at once: one may be in the middle of a long chunk)."""
+        self.closed = True
         for proc in self._procs:
             if proc.is_alive():
                 proc.terminate()
@@ -152,7 +170,7 @@ class Forked:
 def _serve(conn: Any, inherited: list[Any]) -> None:
     """A forked worker: answer the tasks of its pipe until the parent closes it."""
     _forked_worker()
-    for c in inherited:  # the parent's ends, this one's included: EOF when the parent goes
+    for c in inherited:
         c.close()
     while True:
         try:
@@ -160,14 +178,31 @@ def _serve(conn: Any, inherited: list[Any]) -> None:
         except (EOFError, OSError):
             return
         try:
-            answer = (True, fn(*args))
+            answer = (True, fn(*args), "")
         except BaseException as exc:  # noqa: BLE001  (raised again in the parent)
-            answer = (False, exc)
+            answer = (False, _portable(exc), traceback.format_exc())
         try:
             blob = pickle.dumps(answer, protocol=pickle.HIGHEST_PROTOCOL)
         except Exception as exc:  # noqa: BLE001  (an answer that does not pickle)
-            blob = pickle.dumps((False, RuntimeError(f"a worker's answer did not pickle: {exc}")))
-        conn.send_bytes(blob)
+            failed = RuntimeError(f"a worker's answer did not pickle: {exc}")
+            blob = pickle.dumps((False, failed, traceback.format_exc()))
+        try:
+            conn.send_bytes(blob)
+        except OSError:  # the parent is gone (killed): nobody to answer
+            return
+
+
+def _portable(exc: BaseException) -> BaseException:
+    """``exc``, or a RuntimeError saying what it was when it would not unpickle in the parent.
+
+    (An exception whose ``__init__`` takes other arguments than its ``args`` pickles but
+    does not unpickle: the parent would see a TypeError of pickle's instead of it.)
+    """
+    try:
+        pickle.loads(pickle.dumps(exc, protocol=pickle.HIGHEST_PROTOCOL))
+    except Exception:  # noqa: BLE001  (whatever the round trip raises)
+        return RuntimeError(f"{type(exc).__name__}: {exc}")
+    return exc
 
 
 class Pooled:
@@ -175,6 +210,7 @@ class Pooled:
 
     def __init__(self, executor: Executor) -> None:
         self.executor = executor
+        self.lock = nullcontext()  # (a Pooled lives for one batch, in one thread)
         self._futures: dict[int, Any] = {}
 
     @property
@@ -251,12 +287,17 @@ def measured(n: int, sizes: list[int], seconds: list[float]) -> None:
     _SPEED[n] = ratio if old is None else (1.0 - SPEED_WEIGHT) * old + SPEED_WEIGHT * ratio
 
 
-def drop_local_pool(n: int) -> None:
-    """End the forked workers of the pool of ``n`` (if any) and forget it."""
+def drop_local_pool(n: int, pool: object = None) -> None:
+    """End the forked workers of the pool of ``n`` (if any) and forget it.
+
+    With ``pool``: only if it is still the pool of ``n`` (not one another thread made since).
+    """
+    if pool is not None and _POOLS.get(n) is not pool:
+        return
     _SPEED.pop(n + 1, None)
-    pool = _POOLS.pop(n, None)
-    if pool is not None:
-        pool.close()
+    found = _POOLS.pop(n, None)
+    if found is not None:
+        found.close()
 
 
 def packed(args: tuple) -> tuple[bytes, bytes]:

@@ -752,32 +752,33 @@ def _shared(
     """
     n = len(parts) - 1
     pool: backend.Forked | backend.Pooled | None = backend.local_pool(n)
-    if pool is not None and not pool.started:
-        _load_kernels(*args, len(parts[1]))  # before the fork: the workers inherit them
     if pool is None:
         executor = _warm_loky(args, K, parts)
         if executor is None:  # not warm yet: all here
             return [_simulate_serial(*args, K[np.concatenate(parts)], traj)]
         pool = backend.Pooled(executor)
-    fresh = not pool.started
-    key, blob = backend.packed(args)
-    try:
-        for j, p in enumerate(parts[1:]):
-            pool.send(j, backend.call_packed, _simulate_serial, key, blob, K[p], traj)
-        t0 = time.perf_counter()
-        res = [_simulate_serial(*args, K[parts[0]], traj)]
-        seconds = [time.perf_counter() - t0]
-        for j in range(n):
-            r_, s_ = pool.receive(j)
-            res.append(r_)
-            seconds.append(s_)
-    except BaseException:
-        if isinstance(pool, backend.Pooled):
-            pool.cancel()
-        # a worker died, or the run is interrupted: end the forked workers (a worker may be
-        # in the middle of a long chunk); the next batch forks new ones
-        backend.drop_local_pool(n)
-        raise
+    with pool.lock:  # one batch at a time on a pool (threads of this process take turns)
+        fresh = not pool.started
+        if fresh:
+            _load_kernels(*args, len(parts[1]))  # before the fork: the workers inherit them
+        key, blob = backend.packed(args)
+        try:
+            for j, p in enumerate(parts[1:]):
+                pool.send(j, backend.call_packed, _simulate_serial, key, blob, K[p], traj)
+            t0 = time.perf_counter()
+            res = [_simulate_serial(*args, K[parts[0]], traj)]
+            seconds = [time.perf_counter() - t0]
+            for j in range(n):
+                r_, s_ = pool.receive(j)
+                res.append(r_)
+                seconds.append(s_)
+        except BaseException:
+            if isinstance(pool, backend.Pooled):
+                pool.cancel()
+            # a worker died, or the run is interrupted: end the forked workers (a worker may
+            # be in the middle of a long chunk); the next batch forks new ones
+            backend.drop_local_pool(n, pool)
+            raise
     if not fresh:  # (the first batch of new workers pays for their start)
         backend.measured(len(parts), [len(p) for p in parts], seconds)
     return res
