@@ -77,7 +77,8 @@ def numpy_rate(S: int = 256) -> float:
     t0 = time.perf_counter()
     ((_, batch),) = batches(LOOP, PID(), K)
     phi, gam = discretise(batch, SC1.dt)
-    g = gam @ np.array([0.05, 0.0])
+    # the set-point and road columns of the inputs (r, road, load, noise)
+    g = gam[..., :2] @ np.array([0.05, 0.0])
     x = np.zeros((S, phi.shape[1]))
     ise = np.zeros(S)
     for _ in range(SC1.n_steps):
