@@ -64,7 +64,8 @@ def test_small_batches_are_split_equally(speeds):
 
 def test_measured_speed_is_a_running_mean_kept_in_range(speeds):
     # rates k / t: this process 500 / 0.05 = 10,000/s, the worker 524 / 0.0262 = 20,000/s:
-    # ratio 2; then ratio 1 (both 10,000/s): the running estimate (1 - w) 2 + w 1
+    # ratio 2; then ratio 1 (both 10,000/s): the running estimate (1 - w) 2 + w 1 (a few
+    # divisions and a mean, each correctly rounded: within 1e-15 relative; 1e-12 is loose)
     backend.measured(2, [500, 524], [0.05, 0.0262])
     assert speeds[2] == pytest.approx(2.0, rel=1e-12)
     backend.measured(2, [500, 500], [0.05, 0.05])
