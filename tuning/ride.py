@@ -38,6 +38,7 @@ from numba import njit
 from numpy.typing import NDArray
 
 from tuning import criteria as criteria_table
+from tuning import simulation as sim
 from tuning.errors import ConfigError
 from tuning.loop import Batch, Loop
 from tuning.plant import LinearPlant
@@ -204,15 +205,13 @@ def replay(A: Array, B: Array, C: Array, D: Array, w: Array, dt: float) -> Array
     (S, p, 3) ndarray
         ``∫ o² dt`` and ``∫ o⁴ dt`` (trapezoid rule over the samples) and ``max |o|``.
     """
-    from tuning.simulation import _interruptible, discretise
-
     S, n, _ = A.shape
     p = C.shape[1]
     batch = Batch(A, B, np.zeros((S, n)), np.zeros((S, B.shape[2])), np.zeros((S, n)), B[:, 0])
-    phi, gam = discretise(batch, dt)
+    phi, gam = sim.discretise(batch, dt)
     w3 = np.ascontiguousarray(w[None] if w.ndim == 2 else w, dtype=float)
     out = np.zeros((S, p, 3))
-    _interruptible(
+    sim._interruptible(
         _replay,
         np.ascontiguousarray(phi),
         np.ascontiguousarray(gam),
@@ -288,8 +287,6 @@ def criteria(
     stable : (S,) bool ndarray
         The simulator's verdict: unstable candidates get +inf, as every other criterion.
     """
-    from tuning import simulation as sim
-
     S = stable.size
     out = undefined(S)
     if not applies(loop, scenario):
@@ -357,8 +354,6 @@ def stationary_applies(loop: Loop, scenario: Scenario, controller: object) -> bo
     The road is then the only input (no set-point, load or noise), and the loop linear: the
     closed loop of a continuous controller, a baseline, or the plant alone.
     """
-    from tuning import simulation as sim
-
     if scenario.road_model is None or not has_outputs(loop.plant):
         return False
     if scenario.has_load or scenario.has_noise or np.any(scenario.inputs()[:, 0] != 0.0):
@@ -399,7 +394,6 @@ def stationary(
     = 0`` (`tuning.covariance`). An RMS is ``√(c P cᵀ)``: exact, with no sampling noise and no
     dependence on the step or the horizon. Only where `stationary_applies`.
     """
-    from tuning import simulation as sim
     from tuning.covariance import rms as rms_of
     from tuning.covariance import stationary_covariance
 
@@ -468,16 +462,13 @@ def stationary_response(loop: Loop, scenario: Scenario, controller: object, K: A
     (and robustness) on an ISO 8608 road (`stationary_applies`): stability from the closed
     loops' eigenvalues, the RMS values from one Lyapunov equation per candidate.
     """
-    from tuning import simulation as sim
-    from tuning.simulation import Response, unstable
-
     K = np.atleast_2d(np.asarray(K, dtype=float))
     stable = np.ones(K.shape[0], dtype=bool)
     with np.errstate(over="ignore", invalid="ignore"):
         for idx, batch in sim.batches(loop, controller, K):
-            stable[idx] = ~unstable(batch.A)
+            stable[idx] = ~sim.unstable(batch.A)
     w = scenario.inputs()
-    return Response(
+    return sim.Response(
         t=scenario.time(),
         r=scenario.reference(),
         road=w[:, 1],
